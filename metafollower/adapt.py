@@ -1,0 +1,122 @@
+"""The adaptation step: K inner SGD steps on a driver's support events (SPEC §4).
+
+The same function serves MAML meta-training (differentiable, second- or first-order) and
+the personalisation the service runs for a new driver, with the hyper-parameters the
+artifact stores, so both always agree.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from typing import Any, Literal
+
+import torch
+from torch.func import functional_call
+
+from metafollower.model import CarFollower
+from metafollower.simulate import Batch, spacing_mse
+
+Params = dict[str, torch.Tensor]
+AdaptScope = Literal["all", "head"]
+
+
+@dataclass(frozen=True)
+class AdaptConfig:
+    """Inner-loop hyper-parameters; stored in the artifact and used verbatim by the service."""
+
+    steps: int = 5
+    lr: float = 1e-3
+    grad_clip: float = 10.0  # max global grad norm per driver and step
+    scope: AdaptScope = "all"  # which tensors move: every weight, or only the IDM head
+    loss: str = "spacing_mse"  # closed-loop spacing MSE over the support events, m²
+    max_events: int = 64  # support events used per adaptation (the latest ones)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> AdaptConfig:
+        return cls(**d)
+
+
+def adapted_names(model: CarFollower, scope: AdaptScope) -> list[str]:
+    names = [n for n, _ in model.named_parameters()]
+    return [n for n in names if n.startswith("w_head") or n.startswith("b_head")] if scope == "head" else names
+
+
+def support_loss(model: CarFollower, params: Params, batch: Batch) -> torch.Tensor:
+    """Mean closed-loop spacing MSE over the events; [D] for per-driver params [D, ...]."""
+    result = functional_call(model, params, (batch,))
+    return spacing_mse(result, batch).mean(-1)
+
+
+def per_driver(params: Params, drivers: int) -> Params:
+    """Give every tensor a leading driver dim [D, ...] (views; gradients flow to the originals)."""
+    return {n: p.unsqueeze(0).expand(drivers, *p.shape) for n, p in params.items()}
+
+
+def adapt(
+    model: CarFollower,
+    params: Params,
+    support: Batch,
+    config: AdaptConfig,
+    *,
+    differentiable: bool = False,
+    first_order: bool = False,
+    steps: int | None = None,
+) -> tuple[Params, list[float]]:
+    """Run the inner loop; returns the adapted params and the support loss before each step.
+
+    `params` may be per-driver [D, ...] with a support batch [D, E, T]: each driver's loss
+    depends only on its own slice, so one backward gives every driver's gradient.
+    differentiable=False: plain adaptation (no graph kept). differentiable=True: MAML, with
+    second-order gradients unless first_order (then the outer gradient flows through the
+    identity path only, i.e. first-order MAML).
+    """
+    steps = config.steps if steps is None else steps
+    names = adapted_names(model, config.scope)
+    batched = params[names[0]].dim() > dict(model.named_parameters())[names[0]].dim()
+    create_graph = differentiable and not first_order
+    fast = dict(params)
+    if not differentiable:
+        fast = {n: p.detach().requires_grad_(n in names) for n, p in fast.items()}
+    losses: list[float] = []
+    for _ in range(steps):
+        loss = support_loss(model, fast, support)
+        losses.append(float(loss.detach().mean()))
+        grads = torch.autograd.grad(loss.sum(), [fast[n] for n in names], create_graph=create_graph)
+        grads = clip_grads(grads, config.grad_clip, batched=batched)
+        for n, g in zip(names, grads, strict=True):
+            updated = fast[n] - config.lr * g
+            fast[n] = updated if differentiable else updated.detach().requires_grad_()
+    if not differentiable:
+        fast = {n: p.detach() for n, p in fast.items()}
+    return fast, losses
+
+
+def clip_grads(
+    grads: Sequence[torch.Tensor], max_norm: float, *, batched: bool
+) -> list[torch.Tensor]:
+    """Scale gradients to a global norm ≤ max_norm (per driver when batched); NaNs become 0."""
+    grads = [torch.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0) for g in grads]
+    if batched:
+        sq = sum(g.pow(2).flatten(1).sum(1) for g in grads)  # [D]
+        scale = (max_norm / (torch.sqrt(sq) + 1e-12)).clamp(max=1.0)
+        return [g * scale.view(-1, *([1] * (g.dim() - 1))) for g in grads]
+    norm = torch.sqrt(sum(g.pow(2).sum() for g in grads))
+    scale = (max_norm / (norm + 1e-12)).clamp(max=1.0)
+    return [g * scale for g in grads]
+
+
+def delta(adapted: Params, meta_init: Params) -> Params:
+    """What is stored per driver: adapted − meta-init, for the tensors that moved."""
+    return {
+        n: (adapted[n] - meta_init[n]).detach().contiguous()
+        for n in adapted
+        if not torch.equal(adapted[n], meta_init[n])
+    }
+
+
+def apply_delta(meta_init: Params, d: Params) -> Params:
+    return {n: (p + d[n]) if n in d else p for n, p in meta_init.items()}

@@ -1,0 +1,105 @@
+"""Classical car-following laws: the Intelligent Driver Model and GHR, on tensors that broadcast."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+IDM_PARAM_NAMES = ("v0", "T", "s0", "a", "b")
+GHR_PARAM_NAMES = ("alpha", "m", "l")
+
+# Physical bounds of the IDM parameters (SPEC §3): v0 m/s, T s, s0 m, a and b m/s².
+IDM_BOUNDS: dict[str, tuple[float, float]] = {
+    "v0": (1.0, 42.0),
+    "T": (0.1, 5.0),
+    "s0": (0.1, 10.0),
+    "a": (0.1, 5.0),
+    "b": (0.1, 5.0),
+}
+# Calibration bounds of GHR: a = alpha * v^m * (v_leader - v) / s^l.
+GHR_BOUNDS: dict[str, tuple[float, float]] = {
+    "alpha": (0.01, 5.0),
+    "m": (-1.0, 2.0),
+    "l": (-1.0, 3.0),
+}
+DEFAULT_DELTA = 4.0
+MIN_GAP = 0.1  # m; keeps 1/s finite while a collision is being detected
+
+
+@dataclass(frozen=True)
+class IDMParams:
+    """One IDM parameter set; `as_tensor` gives the [5] tensor in IDM_PARAM_NAMES order."""
+
+    v0: float
+    T: float
+    s0: float
+    a: float
+    b: float
+
+    def as_tensor(self) -> torch.Tensor:
+        return torch.tensor([self.v0, self.T, self.s0, self.a, self.b])
+
+    def as_dict(self) -> dict[str, float]:
+        return {name: float(getattr(self, name)) for name in IDM_PARAM_NAMES}
+
+
+def idm_accel(
+    spacing: torch.Tensor,
+    speed: torch.Tensor,
+    dv: torch.Tensor,
+    params: torch.Tensor,
+    delta: float = DEFAULT_DELTA,
+) -> torch.Tensor:
+    """IDM acceleration (paper eq. 1–3); speed ≥ 0, dv = follower − leader speed.
+
+    params [..., 5] in IDM_PARAM_NAMES order broadcast against the state; the desired gap s*
+    is clamped at ≥ 0 (SPEC §3). Written with few ops: it runs once per simulated step.
+    """
+    v0, T, s0, a, b = params.unbind(-1)
+    half_inv_sqrt_ab = torch.rsqrt(4.0 * a * b)  # 1 / (2 sqrt(ab))
+    desired_gap = (s0 + speed * torch.addcmul(T, dv, half_inv_sqrt_ab)).clamp(min=0.0)
+    gap_term = torch.square(desired_gap / spacing.clamp(min=MIN_GAP))
+    ratio = speed / v0
+    free = torch.square(torch.square(ratio)) if delta == 4.0 else ratio**delta
+    return a * (1.0 - free - gap_term)
+
+
+def equilibrium_gap(speed: float, p: IDMParams, delta: float = DEFAULT_DELTA) -> float:
+    """Gap at which an IDM follower at constant `speed` behind an equal-speed leader keeps 0 m/s²."""
+    free = (speed / p.v0) ** delta
+    if free >= 1.0:
+        return math.inf
+    return (p.s0 + speed * p.T) / math.sqrt(1.0 - free)
+
+
+def ghr_accel(
+    spacing: torch.Tensor, speed: torch.Tensor, dv: torch.Tensor, params: torch.Tensor
+) -> torch.Tensor:
+    """GHR acceleration alpha v^m (v_l − v) / s^l; dv = follower − leader, so (v_l − v) = −dv."""
+    alpha, m, ell = params.unbind(-1)
+    v = speed.clamp(min=0.1)
+    gap = spacing.clamp(min=MIN_GAP)
+    return alpha * v**m * (-dv) / gap**ell
+
+
+def squash(raw: torch.Tensor, bounds: dict[str, tuple[float, float]]) -> torch.Tensor:
+    """Map unconstrained [..., P] values into the bounds by a scaled sigmoid."""
+    lo, hi = bounds_tensors(bounds, raw.dtype)
+    return lo + (hi - lo) * torch.sigmoid(raw)
+
+
+def unsquash(values: torch.Tensor, bounds: dict[str, tuple[float, float]]) -> torch.Tensor:
+    """Inverse of `squash` (values strictly inside the bounds)."""
+    lo, hi = bounds_tensors(bounds, values.dtype)
+    frac = ((values - lo) / (hi - lo)).clamp(1e-4, 1 - 1e-4)
+    return torch.log(frac) - torch.log1p(-frac)
+
+
+def bounds_tensors(
+    bounds: dict[str, tuple[float, float]], dtype: torch.dtype = torch.float32
+) -> tuple[torch.Tensor, torch.Tensor]:
+    lo = torch.tensor([b[0] for b in bounds.values()], dtype=dtype)
+    hi = torch.tensor([b[1] for b in bounds.values()], dtype=dtype)
+    return lo, hi

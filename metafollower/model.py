@@ -1,0 +1,185 @@
+"""The MetaFollower network: an LSTM cell that outputs time-varying IDM parameters.
+
+Two kinds share one cell:
+- "lstm_idm" (PIDL, the paper's model): the head gives the five IDM parameters, squashed into
+  their physical bounds; the IDM formula turns them into an acceleration.
+- "lstm": the head gives the acceleration directly (bounded by tanh).
+
+The cell is written with plain matmuls so that every parameter may carry a leading
+per-driver dimension [D, ...]: MAML adapts D drivers at once through
+`torch.func.functional_call` without vmap, and double backward works everywhere.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import torch
+from torch import nn
+
+from metafollower.idm import (
+    DEFAULT_DELTA,
+    IDM_BOUNDS,
+    IDM_PARAM_NAMES,
+    IDMParams,
+    bounds_tensors,
+    ghr_accel,
+    idm_accel,
+    unsquash,
+)
+from metafollower.simulate import Batch, Rollout, rollout
+
+ModelKind = Literal["lstm", "lstm_idm"]
+N_FEATURES = 3  # spacing, follower speed, Δv (follower − leader)
+TYPICAL_IDM = IDMParams(v0=30.0, T=1.5, s0=2.0, a=1.0, b=1.5)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Everything needed to rebuild the network from an artifact alone."""
+
+    kind: ModelKind = "lstm_idm"
+    hidden: int = 32
+    history: int = 10  # L: observed warm-up steps before the closed loop starts
+    dt: float = 0.1
+    delta: float = DEFAULT_DELTA
+    accel_limit: float = 5.0  # m/s², "lstm" output bound
+    feature_mean: tuple[float, float, float] = (20.0, 15.0, 0.0)
+    feature_std: tuple[float, float, float] = (10.0, 7.0, 1.0)
+    bounds: dict[str, tuple[float, float]] = field(default_factory=lambda: dict(IDM_BOUNDS))
+
+    @property
+    def head_size(self) -> int:
+        return len(IDM_PARAM_NAMES) if self.kind == "lstm_idm" else 1
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["bounds"] = {k: list(v) for k, v in self.bounds.items()}
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
+        d = dict(d)
+        d["feature_mean"] = tuple(d["feature_mean"])
+        d["feature_std"] = tuple(d["feature_std"])
+        d["bounds"] = {k: (float(v[0]), float(v[1])) for k, v in d["bounds"].items()}
+        return cls(**d)
+
+
+def _linear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """x [..., in] @ w [in, out] + b [out]; or per-driver x [D, E, in], w [D, in, out], b [D, out]."""
+    if w.dim() == 3:
+        return torch.baddbmm(b.unsqueeze(1), x, w)
+    if x.dim() == 2:
+        return torch.addmm(b, x, w)
+    return torch.matmul(x, w) + b
+
+
+class CarFollower(nn.Module):
+    """LSTM(-IDM) car-following policy; `forward(batch)` is the closed-loop rollout."""
+
+    stateful = True
+
+    def __init__(self, config: ModelConfig, init_idm: IDMParams | None = None):
+        super().__init__()
+        self.config = config
+        H, P = config.hidden, config.head_size
+        self.w_gates = nn.Parameter(torch.empty(N_FEATURES + H, 4 * H))  # [in+H, 4H]: i, f, o, g
+        self.b_gates = nn.Parameter(torch.zeros(4 * H))
+        self.w_head = nn.Parameter(torch.empty(H, P))
+        self.b_head = nn.Parameter(torch.zeros(P))
+        mean, std = torch.tensor(config.feature_mean), torch.tensor(config.feature_std)
+        self.register_buffer("feat_scale", 1.0 / std, persistent=False)  # x_norm = x·scale + shift
+        self.register_buffer("feat_shift", -mean / std, persistent=False)
+        lo, hi = bounds_tensors(config.bounds)
+        self.register_buffer("bound_lo", lo, persistent=False)
+        self.register_buffer("bound_span", hi - lo, persistent=False)
+        self.reset_parameters(init_idm or TYPICAL_IDM)
+
+    def reset_parameters(self, init_idm: IDMParams) -> None:
+        H = self.config.hidden
+        k = 1.0 / math.sqrt(H)
+        with torch.no_grad():
+            self.w_gates.uniform_(-k, k)
+            self.b_gates.zero_()
+            self.b_gates[H : 2 * H] = 1.0  # forget gate (i, f, o, g order) open by default
+            self.w_head.uniform_(-0.1 * k, 0.1 * k)  # start near the head bias
+            if self.config.kind == "lstm_idm":
+                self.b_head.copy_(unsquash(init_idm.as_tensor(), self.config.bounds))
+            else:
+                self.b_head.zero_()
+
+    def initial_carry(self, shape: torch.Size) -> tuple[torch.Tensor, torch.Tensor]:
+        zeros = self.w_gates.new_zeros(*shape, self.config.hidden)
+        return zeros, zeros
+
+    def step(
+        self,
+        spacing: torch.Tensor,
+        speed: torch.Tensor,
+        leader_speed: torch.Tensor,
+        carry: tuple[torch.Tensor, torch.Tensor],
+    ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor], torch.Tensor | None]:
+        h, c = carry  # [*, H]
+        H = self.config.hidden
+        dv = speed - leader_speed
+        x = torch.addcmul(self.feat_shift, torch.stack([spacing, speed, dv], -1), self.feat_scale)
+        x = x.expand(*h.shape[:-1], N_FEATURES)  # [*, 3], normalised
+        gates = _linear(torch.cat([x, h], -1), self.w_gates, self.b_gates)  # [*, 4H]
+        i, f, o = torch.sigmoid(gates[..., : 3 * H]).chunk(3, -1)
+        c = torch.addcmul(f * c, i, torch.tanh(gates[..., 3 * H :]))
+        h = o * torch.tanh(c)
+        raw = _linear(h, self.w_head, self.b_head)  # [*, P]
+        if self.config.kind == "lstm":
+            return self.config.accel_limit * torch.tanh(raw[..., 0]), (h, c), None
+        params = torch.addcmul(self.bound_lo, self.bound_span, torch.sigmoid(raw))  # [*, 5]
+        return idm_accel(spacing, speed, dv, params, self.config.delta), (h, c), params
+
+    def forward(self, batch: Batch) -> Rollout:
+        return rollout(self, batch, warmup=self.config.history)
+
+    def teacher_forced(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Run over observed states only: accelerations [*, T] and IDM parameters [*, T, P]."""
+        carry = self.initial_carry(batch.shape)
+        accels, params = [], []
+        for t in range(batch.steps):
+            a, carry, p = self.step(
+                batch.spacing[..., t], batch.follower_speed[..., t], batch.leader_speed[..., t], carry
+            )
+            accels.append(a)
+            if p is not None:
+                params.append(p)
+        return torch.stack(accels, -1), (torch.stack(params, -2) if params else None)
+
+
+class FixedLaw:
+    """A stateless classical law (IDM or GHR) with fixed parameters [..., P] that broadcast."""
+
+    stateful = False
+
+    def __init__(self, kind: Literal["idm", "ghr"], params: torch.Tensor, delta: float = DEFAULT_DELTA):
+        self.kind = kind
+        self.params = params
+        self.delta = delta
+
+    def initial_carry(self, shape: torch.Size) -> None:
+        return None
+
+    def step(
+        self, spacing: torch.Tensor, speed: torch.Tensor, leader_speed: torch.Tensor, carry: None
+    ) -> tuple[torch.Tensor, None, None]:
+        dv = speed - leader_speed
+        if self.kind == "idm":
+            return idm_accel(spacing, speed, dv, self.params, self.delta), None, None
+        return ghr_accel(spacing, speed, dv, self.params), None, None
+
+
+def meta_parameters(model: CarFollower) -> dict[str, torch.Tensor]:
+    """The meta-learned tensors, by name (what a driver's delta is taken against)."""
+    return dict(model.named_parameters())
+
+
+def head_names() -> tuple[str, ...]:
+    return ("w_head", "b_head")

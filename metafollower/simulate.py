@@ -1,0 +1,224 @@
+"""Batched closed-loop car-following simulation (SPEC §3.1).
+
+The leader is replayed from data; the follower is integrated from the model's own
+accelerations, so the model sees its simulated states, not the observed ones.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+
+from metafollower.events import Event
+
+# Physical limits on the commanded acceleration (m/s²): hard braking and strong acceleration.
+MAX_DECEL = 9.0
+MAX_ACCEL = 5.0
+
+
+@dataclass
+class Batch:
+    """Events as tensors [*batch, T], padded at the end; `mask` marks real samples."""
+
+    spacing: torch.Tensor
+    follower_speed: torch.Tensor
+    leader_speed: torch.Tensor
+    follower_accel: torch.Tensor
+    mask: torch.Tensor
+    dt: float
+
+    @property
+    def shape(self) -> torch.Size:
+        return self.spacing.shape[:-1]
+
+    @property
+    def steps(self) -> int:
+        return self.spacing.shape[-1]
+
+    @classmethod
+    def from_events(
+        cls, events: Sequence[Event], *, length: int | None = None, dtype=torch.float32
+    ) -> Batch:
+        """Stack events [E, T]; shorter ones are padded by holding their last sample."""
+        if not events:
+            raise ValueError("no events to batch")
+        dts = {round(e.dt, 6) for e in events}
+        if len(dts) != 1:
+            raise ValueError(f"events with different dt {sorted(dts)} cannot share a batch")
+        T = length or max(len(e) for e in events)
+        arrays = np.zeros((5, len(events), T), dtype=np.float64)
+        for i, ev in enumerate(events):
+            n = min(len(ev), T)
+            for k, a in enumerate(
+                (ev.spacing, ev.follower_speed, ev.leader_speed, ev.follower_accel)
+            ):
+                arrays[k, i, :n] = a[:n]
+                arrays[k, i, n:] = a[n - 1]
+            arrays[4, i, :n] = 1.0
+        t = torch.as_tensor(arrays, dtype=dtype)
+        return cls(t[0], t[1], t[2], t[3], t[4] > 0.5, float(dts.pop()))
+
+    @classmethod
+    def stack(cls, batches: Sequence[Batch]) -> Batch:
+        """Stack equally shaped batches along a new leading dim (drivers)."""
+        T = max(b.steps for b in batches)
+        padded = [b.pad_to(T) for b in batches]
+        return cls(
+            *(torch.stack([getattr(b, f) for b in padded]) for f in _TENSOR_FIELDS),
+            dt=batches[0].dt,
+        )
+
+    def pad_to(self, T: int) -> Batch:
+        if T == self.steps:
+            return self
+        extra = T - self.steps
+
+        def hold(x: torch.Tensor) -> torch.Tensor:
+            return torch.cat([x, x[..., -1:].expand(*x.shape[:-1], extra)], dim=-1)
+
+        return Batch(
+            hold(self.spacing),
+            hold(self.follower_speed),
+            hold(self.leader_speed),
+            hold(self.follower_accel),
+            torch.cat([self.mask, self.mask.new_zeros(*self.mask.shape[:-1], extra)], -1),
+            self.dt,
+        )
+
+    def index(self, idx: Any) -> Batch:
+        return Batch(*(getattr(self, f)[idx] for f in _TENSOR_FIELDS), dt=self.dt)
+
+
+_TENSOR_FIELDS = ("spacing", "follower_speed", "leader_speed", "follower_accel", "mask")
+
+
+class Policy(Protocol):
+    """A car-following law: accelerations from (spacing, speed, leader speed) and a carried state."""
+
+    stateful: bool
+
+    def initial_carry(self, shape: torch.Size) -> Any: ...
+
+    def step(
+        self, spacing: torch.Tensor, speed: torch.Tensor, leader_speed: torch.Tensor, carry: Any
+    ) -> tuple[torch.Tensor, Any, torch.Tensor | None]:
+        """Return (acceleration, new carry, interpretable parameters [..., P] or None)."""
+        ...
+
+
+@dataclass
+class Rollout:
+    """A simulated trajectory [*batch, T]; steps before `warmup` replay the observation."""
+
+    spacing: torch.Tensor
+    follower_speed: torch.Tensor
+    follower_accel: torch.Tensor
+    params: torch.Tensor | None  # [*batch, T, P] for models with interpretable parameters
+    collided: torch.Tensor  # [*batch] bool
+    collision_step: torch.Tensor  # [*batch] long, -1 when none
+    warmup: int
+
+
+def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
+    """Simulate the follower from step `warmup` on; the first `warmup` steps are observed.
+
+    A stateful policy reads the observed warm-up states first (building its memory), then its
+    own simulated states. Speed is integrated ballistically with v ≥ 0 (a follower that would
+    reverse stops within the step). A collision (spacing < 0) stops that event: from there its
+    spacing is 0 and its speed frozen, so the remaining steps still count as error.
+    """
+    T = batch.steps
+    if not 1 <= warmup < T:
+        raise ValueError(f"warmup {warmup} must be in [1, {T - 1}] for events of {T} samples")
+    dt = batch.dt
+    obs_s, obs_v, obs_vl = batch.spacing, batch.follower_speed, batch.leader_speed
+    leader_dx = 0.5 * dt * (obs_vl[..., 1:] + obs_vl[..., :-1])  # [*, T-1]
+    carry = policy.initial_carry(batch.shape)
+    spacing_out: list[torch.Tensor] = []
+    speed_out: list[torch.Tensor] = []
+    accel_out: list[torch.Tensor] = []
+    params_out: list[torch.Tensor] = []
+
+    first = 0 if policy.stateful else warmup - 1
+    for t in range(first, warmup - 1):  # memory from observed states; no integration yet
+        a, carry, p = policy.step(obs_s[..., t], obs_v[..., t], obs_vl[..., t], carry)
+        accel_out.append(a)
+        if p is not None:
+            params_out.append(p)
+    s, v = obs_s[..., warmup - 1], obs_v[..., warmup - 1]
+    for t in range(warmup - 1, T):
+        a, carry, p = policy.step(s, v, obs_vl[..., t], carry)
+        a = a.clamp(-MAX_DECEL, MAX_ACCEL)
+        if t == warmup - 1:  # parameters may add batch dims (e.g. a calibration population)
+            shape = torch.broadcast_shapes(a.shape, s.shape)
+            s, v, a = s.expand(shape), v.expand(shape), a.expand(shape)
+        accel_out.append(a)
+        if p is not None:
+            params_out.append(p)
+        spacing_out.append(s)
+        speed_out.append(v)
+        if t < T - 1:
+            v, dx = _ballistic(v, a, dt)
+            s = s + leader_dx[..., t] - dx
+    # Events are independent, so stopping a collided event can be done after the loop: the
+    # steps it took past its collision are replaced and carry no gradient.
+    sim_s, sim_v = torch.stack(spacing_out, -1), torch.stack(speed_out, -1)
+    hit = (sim_s < 0) & batch.mask[..., warmup - 1 :]
+    collided = hit.any(-1)
+    first_hit = torch.where(collided, hit.to(torch.int8).argmax(-1), sim_s.shape[-1])
+    after = torch.arange(sim_s.shape[-1]) >= first_hit.unsqueeze(-1)  # [*, T-warmup+1]
+    if bool(collided.any()):
+        v_hit = sim_v.gather(-1, first_hit.clamp(max=sim_s.shape[-1] - 1).unsqueeze(-1))
+        sim_s = torch.where(after, torch.zeros_like(sim_s), sim_s)
+        sim_v = torch.where(after, v_hit.expand_as(sim_v), sim_v)
+    collision_step = torch.where(collided, first_hit + (warmup - 1), -1)
+
+    head = slice(0, warmup - 1)  # replayed observation before the warm-up ends
+    spacing = torch.cat([obs_s[..., head].expand(*shape, -1), sim_s], -1)
+    speed = torch.cat([obs_v[..., head].expand(*shape, -1), sim_v], -1)
+    accel = torch.stack(accel_out, -1)
+    if accel.shape[-1] < T:  # stateless policies skipped the early warm-up steps
+        early = batch.follower_accel[..., : T - accel.shape[-1]].expand(*shape, -1)
+        accel = torch.cat([early, accel], -1)
+    params = torch.stack(params_out, -2) if params_out else None
+    if params is not None and params.shape[-2] < T:
+        pad = params[..., :1, :].expand(*params.shape[:-2], T - params.shape[-2], -1)
+        params = torch.cat([pad, params], -2)
+    return Rollout(spacing, speed, accel, params, collided, collision_step, warmup)
+
+
+def _ballistic(v: torch.Tensor, a: torch.Tensor, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """v += a τ, x += v τ + ½ a τ², with τ = dt, or the time to standstill if that is shorter.
+
+    Branch-free: τ = min(dt, v / max(−a, ε)) is dt unless the follower brakes to 0 in the step.
+    """
+    tau = (v / (-a).clamp(min=1e-6)).clamp(max=dt)
+    a_tau = a * tau
+    return (v + a_tau).clamp(min=0.0), tau * (v + 0.5 * a_tau)
+
+
+def closed_loop_mask(batch: Batch, warmup: int) -> torch.Tensor:
+    """Real samples that the simulation scores: t ≥ warmup."""
+    m = batch.mask.clone()
+    m[..., :warmup] = False
+    return m
+
+
+def spacing_mse(result: Rollout, batch: Batch) -> torch.Tensor:
+    """Per-event closed-loop spacing MSE [*batch] in m²."""
+    return _masked_mean((result.spacing - batch.spacing) ** 2, closed_loop_mask(batch, result.warmup))
+
+
+def speed_mse(result: Rollout, batch: Batch) -> torch.Tensor:
+    """Per-event closed-loop follower-speed MSE [*batch] in m²/s²."""
+    err = (result.follower_speed - batch.follower_speed) ** 2
+    return _masked_mean(err, closed_loop_mask(batch, result.warmup))
+
+
+def _masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    m = mask.to(values.dtype)
+    return (values * m).sum(-1) / m.sum(-1).clamp(min=1.0)

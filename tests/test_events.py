@@ -1,0 +1,103 @@
+import numpy as np
+import pandas as pd
+import pytest
+
+from metafollower.events import EventsError, read_events, smoothed_accel, write_events
+from trainer.cli import main
+
+
+def _frame(n_events: int = 2, n: int = 30, dt: float = 0.1) -> pd.DataFrame:
+    rows = []
+    for e in range(n_events):
+        for i in range(n):
+            rows.append(
+                {
+                    "driver_id": "drv@human",
+                    "event_id": f"e{e}",
+                    "t": 100.0 * e + i * dt,
+                    "spacing": 20.0 + 0.1 * i,
+                    "follower_speed": 10.0 + 0.05 * i,
+                    "leader_speed": 11.0,
+                    "follower_accel": 0.5,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def test_round_trip(tmp_path, synthetic_events) -> None:
+    path = tmp_path / "ev.csv"
+    write_events(synthetic_events, path)
+    back = read_events(path)
+    assert [(e.driver_id, e.event_id) for e in back] == [(e.driver_id, e.event_id) for e in synthetic_events]
+    np.testing.assert_allclose(back[0].spacing, synthetic_events[0].spacing, rtol=1e-5)
+    assert back[0].dt == pytest.approx(0.1)
+
+
+def test_missing_accel_is_derived_smoothly(tmp_path) -> None:
+    df = _frame().drop(columns=["follower_accel"])
+    df.to_csv(tmp_path / "a.csv", index=False)
+    events = read_events(tmp_path / "a.csv")
+    assert events[0].accel_derived
+    np.testing.assert_allclose(events[0].follower_accel, 0.5, atol=1e-6)  # v rises 0.05 per 0.1 s
+
+
+def test_smoothing_differentiator_tames_noise() -> None:
+    rng = np.random.default_rng(0)
+    t = np.arange(300) * 0.1
+    speed = 10 + np.sin(t / 3) + rng.normal(0, 0.02, t.size)
+    true = np.cos(t / 3) / 3
+    raw_err = np.abs(np.gradient(speed, 0.1) - true).max()
+    smooth_err = np.abs(smoothed_accel(speed, 0.1) - true).max()
+    assert smooth_err < raw_err / 2
+
+
+@pytest.mark.parametrize(
+    ("mutate", "message"),
+    [
+        (lambda df: df.drop(columns=["spacing"]), "missing column(s) spacing"),
+        (lambda df: df.assign(spacing=df["spacing"].where(df.index != 5, np.inf)), "non-finite spacing at sample 5"),
+        (lambda df: df.assign(t=df["t"].where(df.index != 10, df["t"] + 0.05)), "dt is not constant"),
+        (lambda df: df.assign(spacing=df["spacing"].where(df.index != 3, -1.0)), "spacing must be > 0"),
+        (lambda df: df.assign(follower_speed=df["follower_speed"].where(df.index != 3, 90.0)), "follower_speed 90"),
+        (lambda df: pd.concat([df.iloc[:10], df.iloc[30:40], df.iloc[10:30], df.iloc[40:]]), "not consecutive"),
+        (lambda df: df.astype({"spacing": object}).assign(spacing=df["spacing"].astype(object).where(df.index != 2, "abc")), "is not a number"),
+    ],
+)
+def test_bad_files_name_the_file_event_and_problem(tmp_path, mutate, message) -> None:
+    path = tmp_path / "bad.csv"
+    mutate(_frame()).to_csv(path, index=False)
+    with pytest.raises(EventsError) as info:
+        read_events(path)
+    text = str(info.value)
+    assert message in text and str(path) in text
+    if "column" not in message and "not a number" not in message:
+        assert "drv@human" in text
+
+
+def test_cli_rejects_bad_input_with_one_line_and_writes_nothing(tmp_path, capsys) -> None:
+    path = tmp_path / "bad.csv"
+    _frame().drop(columns=["leader_speed"]).to_csv(path, index=False)
+    out = tmp_path / "art"
+    assert main(["train", "--events", str(path), "--out", str(out), "--quick"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "leader_speed" in err and str(path) in err
+    assert not out.exists()
+
+
+def test_cli_rejects_short_events_and_small_drivers(tmp_path, capsys) -> None:
+    short = tmp_path / "short.csv"
+    _frame(n_events=3, n=8).to_csv(short, index=False)
+    assert main(["evaluate", "--events", str(short), "--out", str(tmp_path / "r"), "--quick"]) == 2
+    assert "shorter than the 11" in capsys.readouterr().err
+    few = tmp_path / "few.csv"
+    _frame(n_events=2).to_csv(few, index=False)
+    assert main(["evaluate", "--events", str(few), "--out", str(tmp_path / "r"), "--quick"]) == 2
+    assert "has 2 events, fewer than the 3" in capsys.readouterr().err
+    assert not list(tmp_path.glob("r.*"))
+
+
+def test_malformed_csv(tmp_path) -> None:
+    path = tmp_path / "m.csv"
+    path.write_bytes(b"\x00\xff\xfe garbage")
+    with pytest.raises(EventsError, match=str(path)):
+        read_events(path)

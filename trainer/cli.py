@@ -1,0 +1,272 @@
+"""`python -m trainer`: import data, generate synthetic data, train the artifact, evaluate."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from metafollower.artifact import ArtifactError
+from metafollower.events import (
+    Event,
+    EventsError,
+    events_hash,
+    group_by_driver,
+    read_events,
+    require_min_events,
+    require_min_length,
+    summarize,
+    write_events,
+)
+
+MIN_EVENTS_PER_DRIVER = 3  # one support and two query events at the least
+
+
+def _add_train_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("training (defaults: the full settings; --quick lowers them)")
+    g.add_argument("--hidden", type=int, help="LSTM hidden units (32)")
+    g.add_argument("--history", type=int, help="observed warm-up steps L (10 = 1 s)")
+    g.add_argument("--pretrain-iters", type=int, help="pre-training Adam steps")
+    g.add_argument("--meta-iters", type=int, help="MAML outer steps")
+    g.add_argument("--meta-batch", type=int, help="drivers per MAML outer step")
+    g.add_argument("--inner-steps", type=int, help="K, inner SGD steps (also used by the service)")
+    g.add_argument("--inner-lr", type=float, help="α, inner SGD rate")
+    g.add_argument("--scope", choices=["all", "head"], help="tensors the inner loop adapts")
+    g.add_argument("--first-order", action="store_true", default=None, help="first-order MAML")
+    g.add_argument("--scratch-iters", type=int, help="Adam steps of the no-pre-train LSTM")
+    g.add_argument("--finetune-steps", type=int, help="Adam steps of the fine-tune baselines")
+
+
+def _train_config(args: argparse.Namespace, base):
+    from dataclasses import replace
+
+    from metafollower.adapt import AdaptConfig
+
+    adapt = base.adapt
+    adapt_over = {
+        k: v
+        for k, v in {"steps": args.inner_steps, "lr": args.inner_lr, "scope": args.scope}.items()
+        if v is not None
+    }
+    if adapt_over:
+        adapt = replace(adapt, **adapt_over)
+    over = {
+        "hidden": args.hidden,
+        "history": args.history,
+        "pretrain_iters": args.pretrain_iters,
+        "meta_iters": args.meta_iters,
+        "meta_batch": args.meta_batch,
+        "first_order": args.first_order,
+        "scratch_iters": args.scratch_iters,
+        "finetune_steps": args.finetune_steps,
+    }
+    config = replace(base, adapt=adapt, **{k: v for k, v in over.items() if v is not None})
+    assert isinstance(adapt, AdaptConfig)
+    return config
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m trainer",
+        description="MetaFollower trainer: data import, meta-training and the paper's comparison.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("import", help="raw data → canonical events CSV")
+    p.add_argument("--source", required=True, choices=["openacc-zalazone"], help="raw data layout")
+    p.add_argument("--path", required=True, help="directory of the raw files")
+    p.add_argument("--out", required=True, help="events file to write (.csv, .csv.gz or .parquet)")
+    p.add_argument("--window", type=float, default=15.0, help="event length in s (15)")
+    p.add_argument("--min-events", type=int, default=20, help="drop drivers with fewer events (20)")
+
+    p = sub.add_parser("synth", help="seeded synthetic IDM drivers → canonical events CSV")
+    p.add_argument("--out", required=True)
+    p.add_argument("--drivers", type=int, default=12)
+    p.add_argument("--events", type=int, default=30, help="events per driver")
+    p.add_argument("--seed", type=int, default=0)
+
+    p = sub.add_parser("train", help="meta-train the artifact the service loads")
+    p.add_argument("--events", help="canonical events file (default: synthetic drivers, --seed)")
+    p.add_argument("--out", required=True, help="artifact directory to write")
+    p.add_argument("--kind", choices=["lstm_idm", "lstm"], default="lstm_idm")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--quick", action="store_true", help="few iterations (smoke runs)")
+    p.add_argument("--metrics", help="an evaluate PREFIX.json whose rows go into the manifest")
+    _add_train_options(p)
+
+    p = sub.add_parser("evaluate", help="the eight-model comparison (writes PREFIX.json, PREFIX.md)")
+    p.add_argument("--events", help="one file: vehicle-held-out k-fold")
+    p.add_argument("--train-events", help="transfer: every driver of this file is meta-train")
+    p.add_argument("--test-events", help="transfer: every driver of this file is meta-test")
+    p.add_argument("--folds", type=int, default=5)
+    p.add_argument("--out", required=True, help="report prefix (PREFIX.json, PREFIX.md)")
+    p.add_argument("--seed", type=int, nargs="+", default=[0], dest="seeds", help="one or more seeds")
+    p.add_argument("--jobs", type=int, default=2, help="worker processes (2)")
+    p.add_argument("--quick", action="store_true", help="one fixed split, few iterations (~5 min)")
+    p.add_argument("--models", nargs="+", help="subset of the eight rows")
+    _add_train_options(p)
+    return parser
+
+
+def _load(path: str, min_len: int) -> list[Event]:
+    events = read_events(path)
+    require_min_length(events, min_len, source=path)
+    require_min_events(group_by_driver(events), MIN_EVENTS_PER_DRIVER, source=path)
+    dts = sorted({e.dt for e in events})
+    if len(dts) > 1:
+        raise EventsError(f"{path}: events at several dt {dts}; resample to one dt")
+    return events
+
+
+def cmd_import(args: argparse.Namespace) -> None:
+    from trainer.importers.openacc import ImportConfig, import_openacc
+
+    config = ImportConfig(window_s=args.window, min_events=args.min_events)
+    events, report = import_openacc(args.path, config)
+    if not events:
+        raise EventsError(f"{args.path}: no driver kept {args.min_events} or more events")
+    write_events(events, args.out)
+    print("\n".join(report.lines(events)))
+    print(f"wrote {args.out}")
+
+
+def cmd_synth(args: argparse.Namespace) -> None:
+    from metafollower.synthetic import generate
+
+    events = generate(drivers=args.drivers, events_per_driver=args.events, seed=args.seed)
+    write_events(events, args.out)
+    s = summarize(events)
+    print(f"wrote {args.out}: {s['drivers']} drivers, {s['events']} events")
+
+
+def cmd_train(args: argparse.Namespace) -> None:
+    import numpy as np
+    import torch
+
+    from metafollower.artifact import save_artifact
+    from metafollower.idm import IDMParams
+    from metafollower.simulate import Batch
+    from metafollower.synthetic import generate
+    from trainer.calibrate import calibrate
+    from trainer.evaluate import QUICK, EvalConfig
+    from trainer.training import build_model, make_tasks, meta_train, pretrain
+
+    base = QUICK if args.quick else EvalConfig()
+    tc = _train_config(args, base.train)
+    if args.events:
+        events, source = _load(args.events, tc.history + 1), args.events
+    else:
+        events, source = generate(seed=args.seed), f"synthetic(seed={args.seed})"
+    metrics_rows = None
+    if args.metrics:
+        try:
+            metrics_rows = json.loads(Path(args.metrics).read_text())["rows"]
+        except (OSError, KeyError, json.JSONDecodeError) as e:
+            raise EventsError(f"{args.metrics}: not an evaluate report ({e})") from None
+    torch.manual_seed(args.seed)
+    started = time.perf_counter()
+    pool = Batch.from_events(events)
+    print(f"{summarize(events)['drivers']} drivers, {len(events)} events from {source}")
+    idm = calibrate("idm", pool, warmup=tc.history, seed=args.seed, config=base.pooled_de)
+    print(f"pooled IDM: {idm.params} (spacing MSE {idm.loss:.2f} m²)")
+    model = build_model(args.kind, events, tc, init_idm=IDMParams(**idm.params), seed=args.seed)
+    pre = pretrain(model, pool, tc, seed=args.seed, progress=True)
+    print(f"pre-trained: spacing MSE {np.mean(pre[-20:]):.2f} m² (last 20 batches)")
+    hist = meta_train(model, make_tasks(group_by_driver(events)), tc, seed=args.seed, progress=True)
+    final = float(np.mean(hist["query_loss"][-5:])) if hist["query_loss"] else None
+    print(f"meta-trained: adapted query spacing MSE {final} m² (last 5 outer steps)")
+    training = {
+        "data": {"source": source, "hash": events_hash(events), **summarize(events)},
+        "config": tc.to_dict(),
+        "seed": args.seed,
+        "pooled_idm": idm.params,
+        "pretrain_loss_last": float(np.mean(pre[-20:])) if pre else None,
+        "meta_query_loss_last": final,
+        "seconds": time.perf_counter() - started,
+        "command": "python -m trainer " + shlex.join(sys.argv[1:]),
+    }
+    metrics: dict[str, Any] = {"pooled_idm_spacing_mse": idm.loss, "meta_train_query_spacing_mse": final}
+    if metrics_rows is not None:
+        metrics["evaluation"] = {"report": args.metrics, "rows": metrics_rows}
+    manifest = save_artifact(args.out, model, tc.adapt, training=training, metrics=metrics)
+    print(f"wrote {args.out} ({manifest['version']}) in {training['seconds']:.0f} s")
+
+
+def cmd_evaluate(args: argparse.Namespace) -> None:
+    from trainer.evaluate import MODEL_NAMES, QUICK, EvalConfig, Split, run_evaluation, vehicle_folds
+    from trainer.report import machine, write_report
+
+    base = QUICK if args.quick else EvalConfig()
+    tc = _train_config(args, base.train)
+    from dataclasses import replace
+
+    config = replace(base, train=tc)
+    models = args.models or list(MODEL_NAMES)
+    unknown = sorted(set(models) - set(MODEL_NAMES))
+    if unknown:
+        raise EventsError(f"unknown model(s) {', '.join(unknown)}; choose from {', '.join(MODEL_NAMES)}")
+    min_len = tc.history + 1
+    if args.events and not (args.train_events or args.test_events):
+        events = _load(args.events, min_len)
+        splits = vehicle_folds(group_by_driver(events), args.folds, seed=args.seeds[0])
+        if args.quick:
+            splits = splits[:1]
+        kind = (
+            f"vehicle-held-out {len(splits)}-fold (of {args.folds})" if not args.quick
+            else f"one fixed vehicle-held-out split (fold 0 of {args.folds})"
+        )
+        data = {"source": args.events, "hash": events_hash(events), **summarize(events)}
+    elif args.train_events and args.test_events and not args.events:
+        train, test = _load(args.train_events, min_len), _load(args.test_events, min_len)
+        if train[0].dt != test[0].dt:
+            raise EventsError(f"{args.test_events}: dt {test[0].dt} differs from {args.train_events}'s {train[0].dt}")
+        splits = [Split(0, group_by_driver(train), group_by_driver(test), ["(all of the test file)"])]
+        kind = f"transfer: meta-train {args.train_events}, meta-test {args.test_events}"
+        data = {
+            "source": f"{args.train_events} → {args.test_events}",
+            "hash": events_hash(train + test),
+            **summarize(test),
+            "train": summarize(train),
+        }
+    else:
+        raise EventsError("give either --events FILE, or both --train-events A and --test-events B")
+    result = run_evaluation(splits, config, seeds=args.seeds, jobs=args.jobs, models=models)
+    report = {
+        "title": kind,
+        "command": "python -m trainer " + shlex.join(sys.argv[1:]),
+        "split_kind": kind,
+        "data": data,
+        "machine": machine(),
+        "quick": bool(args.quick),
+        **result,
+    }
+    json_path, md_path = write_report(args.out, report)
+    from trainer.report import markdown
+
+    print(markdown(report))
+    print(f"wrote {json_path} and {md_path}")
+
+
+COMMANDS = {"import": cmd_import, "synth": cmd_synth, "train": cmd_train, "evaluate": cmd_evaluate}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        COMMANDS[args.command](args)
+    except (EventsError, ArtifactError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted; nothing was written", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,347 @@
+"""The paper's comparison (SPEC §5) on real data: eight models, vehicle-held-out folds.
+
+Every model sees the same support events of a test driver (its earliest third) and is scored
+on the same query events (the rest) by closed-loop spacing MSE.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field, replace
+from multiprocessing import get_context
+from typing import Any
+
+import numpy as np
+import torch
+from torch.func import functional_call
+from tqdm.auto import tqdm
+
+from metafollower.events import Event
+from metafollower.idm import IDMParams
+from metafollower.model import CarFollower
+from metafollower.simulate import Batch, Rollout, rollout, spacing_mse, speed_mse
+from trainer.calibrate import DEConfig, calibrate
+from trainer.training import (
+    TrainConfig,
+    adapt_timed,
+    build_model,
+    finetune,
+    make_tasks,
+    meta_train,
+    pretrain,
+    split_support_query,
+)
+
+MODEL_NAMES = (
+    "ghr",
+    "idm",
+    "idm_per_driver",
+    "lstm_scratch",
+    "lstm_finetune",
+    "lstm_maml",
+    "lstm_idm_finetune",
+    "metafollower",
+)
+MODEL_LABELS = {
+    "ghr": "GHR (pooled)",
+    "idm": "IDM (pooled)",
+    "idm_per_driver": "IDM per driver",
+    "lstm_scratch": "LSTM, no pre-train",
+    "lstm_finetune": "LSTM, pre-train + fine-tune",
+    "lstm_maml": "LSTM + MAML",
+    "lstm_idm_finetune": "LSTM-IDM, pre-train + fine-tune",
+    "metafollower": "**LSTM-IDM + MAML (MetaFollower)**",
+}
+# Work is split into independent jobs per (seed, fold, family) so two cores can share it.
+FAMILIES = {
+    "classical": ("ghr", "idm", "idm_per_driver", "lstm_scratch"),
+    "lstm": ("lstm_finetune", "lstm_maml"),
+    "lstm_idm": ("lstm_idm_finetune", "metafollower"),
+}
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    train: TrainConfig = field(default_factory=TrainConfig)
+    pooled_de: DEConfig = field(default_factory=DEConfig)
+    driver_de: DEConfig = field(default_factory=lambda: DEConfig(maxiter=60, max_events=64))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"train": self.train.to_dict(), "pooled_de": asdict(self.pooled_de), "driver_de": asdict(self.driver_de)}
+
+
+QUICK = EvalConfig(
+    train=TrainConfig(pretrain_iters=60, meta_iters=8, scratch_iters=30, finetune_steps=10),
+    pooled_de=DEConfig(maxiter=25, max_events=150),
+    driver_de=DEConfig(maxiter=20, max_events=32),
+)
+
+
+@dataclass
+class Split:
+    """One train/test partition of the drivers (a fold, or a transfer between two files)."""
+
+    fold: int
+    train: dict[str, list[Event]]
+    test: dict[str, list[Event]]
+    test_vehicles: list[str]
+
+
+def vehicle_of(driver_id: str) -> str:
+    """Drivers named VEHICLE@CONDITION share a vehicle; others are their own vehicle."""
+    return driver_id.split("@", 1)[0]
+
+
+def vehicle_folds(drivers: dict[str, list[Event]], k: int, seed: int) -> list[Split]:
+    """k folds over vehicles: every condition of a test vehicle is held out together."""
+    vehicles = sorted({vehicle_of(d) for d in drivers})
+    if len(vehicles) < 2:
+        raise ValueError("vehicle-held-out folds need at least two vehicles")
+    k = min(k, len(vehicles))
+    order = np.random.default_rng(seed).permutation(len(vehicles))
+    splits = []
+    for fold, idx in enumerate(np.array_split(order, k)):
+        held = sorted(vehicles[i] for i in idx)
+        splits.append(
+            Split(
+                fold=fold,
+                train={d: e for d, e in drivers.items() if vehicle_of(d) not in held},
+                test={d: e for d, e in drivers.items() if vehicle_of(d) in held},
+                test_vehicles=held,
+            )
+        )
+    return splits
+
+
+@dataclass
+class DriverResult:
+    driver_id: str
+    event_ids: list[str]
+    spacing_mse: list[float]
+    speed_mse: list[float]
+    collided: list[bool]
+    adapt_seconds: float
+
+
+def _score(result: Rollout, query: Batch) -> tuple[list[float], list[float], list[bool]]:
+    return (
+        spacing_mse(result, query).tolist(),
+        speed_mse(result, query).tolist(),
+        result.collided.tolist(),
+    )
+
+
+def _net_score(model: CarFollower, params: dict[str, torch.Tensor], query: Batch):
+    with torch.no_grad():
+        return _score(functional_call(model, params, (query,)), query)
+
+
+def run_job(split: Split, family: str, config: EvalConfig, seed: int, progress: bool = False) -> dict[str, Any]:
+    """Train and score one family of models on one split; returns per-driver results."""
+    torch.manual_seed(seed)
+    tc = config.train
+    warmup = tc.history
+    train_events = [e for evs in split.train.values() for e in evs]
+    pool = Batch.from_events(train_events)
+    test = {
+        d: tuple(Batch.from_events(part) for part in split_support_query(evs))
+        for d, evs in split.test.items()
+    }
+    results: dict[str, list[DriverResult]] = {}
+    info: dict[str, Any] = {}
+
+    def record(name: str, driver: str, scores, seconds: float) -> None:
+        ids = [e.event_id for e in split_support_query(split.test[driver])[1]]
+        results.setdefault(name, []).append(DriverResult(driver, ids, *scores, seconds))
+
+    started = time.perf_counter()
+    if family in ("classical", "lstm_idm"):
+        idm_pooled = calibrate("idm", pool, warmup=warmup, seed=seed, config=config.pooled_de)
+        info["idm_params"] = idm_pooled.params
+    if family == "classical":
+        ghr_pooled = calibrate("ghr", pool, warmup=warmup, seed=seed, config=config.pooled_de)
+        info["ghr_params"] = ghr_pooled.params
+        for driver, (support, query) in test.items():
+            record("ghr", driver, _score(rollout(ghr_pooled.law(), query, warmup=warmup), query), 0.0)
+            record("idm", driver, _score(rollout(idm_pooled.law(), query, warmup=warmup), query), 0.0)
+            t0 = time.perf_counter()
+            own = calibrate("idm", _latest(support, config.driver_de.max_events), warmup=warmup,
+                            seed=seed, config=config.driver_de)
+            seconds = time.perf_counter() - t0
+            record("idm_per_driver", driver, _score(rollout(own.law(), query, warmup=warmup), query), seconds)
+            t0 = time.perf_counter()
+            scratch = build_model("lstm", train_events, tc, init_idm=None, seed=seed)
+            pretrain(scratch, _latest(support, tc.adapt.max_events), tc, seed=seed,
+                     iters=tc.scratch_iters, lr=tc.scratch_lr)
+            seconds = time.perf_counter() - t0
+            record("lstm_scratch", driver, _net_score(scratch, dict(scratch.named_parameters()), query), seconds)
+    else:
+        kind = "lstm" if family == "lstm" else "lstm_idm"
+        init = IDMParams(**info["idm_params"]) if kind == "lstm_idm" else None
+        model = build_model(kind, train_events, tc, init_idm=init, seed=seed)
+        t0 = time.perf_counter()
+        pre_losses = pretrain(model, pool, tc, seed=seed, progress=progress, label=f"pre-train {kind}")
+        info["pretrain_seconds"] = time.perf_counter() - t0
+        info["pretrain_final_loss"] = float(np.mean(pre_losses[-20:])) if pre_losses else None
+        pretrained = {n: p.detach().clone() for n, p in model.named_parameters()}
+        finetuned_name, maml_name = FAMILIES[family]
+        for driver, (support, query) in test.items():
+            t0 = time.perf_counter()
+            fast = finetune(model, pretrained, _latest(support, tc.adapt.max_events),
+                            steps=tc.finetune_steps, lr=tc.finetune_lr)
+            record(finetuned_name, driver, _net_score(model, fast, query), time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        history = meta_train(model, make_tasks(split.train), tc, seed=seed, progress=progress, label=f"MAML {kind}")
+        info["meta_seconds"] = time.perf_counter() - t0
+        info["meta_query_loss_first_last"] = [history["query_loss"][0], float(np.mean(history["query_loss"][-5:]))] if history["query_loss"] else None
+        meta_init = {n: p.detach().clone() for n, p in model.named_parameters()}
+        for driver, (support, query) in test.items():
+            fast, seconds = adapt_timed(model, meta_init, _latest(support, tc.adapt.max_events), tc.adapt)
+            record(maml_name, driver, _net_score(model, fast, query), seconds)
+    info["seconds"] = time.perf_counter() - started
+    return {
+        "fold": split.fold,
+        "seed": seed,
+        "family": family,
+        "info": info,
+        "results": {name: [asdict(r) for r in rs] for name, rs in results.items()},
+    }
+
+
+def _latest(batch: Batch, n: int) -> Batch:
+    """The last n events of a batch (a driver's most recent support events)."""
+    return batch if batch.shape[0] <= n else batch.index(slice(batch.shape[0] - n, None))
+
+
+# -- running the jobs ------------------------------------------------------------------
+
+_WORKER_SPLITS: dict[int, Split] = {}
+
+
+def _init_worker(splits: list[Split]) -> None:
+    torch.set_num_threads(1)  # jobs are overhead-bound: one core each beats shared threads
+    _WORKER_SPLITS.update({s.fold: s for s in splits})
+
+
+def _worker(fold: int, family: str, config: EvalConfig, seed: int) -> dict[str, Any]:
+    return run_job(_WORKER_SPLITS[fold], family, config, seed)
+
+
+def run_jobs(
+    splits: list[Split], config: EvalConfig, seeds: Sequence[int], *, jobs: int, families: Sequence[str]
+) -> list[dict[str, Any]]:
+    work = [(s.fold, f, seed) for seed in seeds for s in splits for f in families]
+    # Longest first keeps both cores busy until the end.
+    work.sort(key=lambda w: w[1] == "classical")
+    outputs: list[dict[str, Any]] = []
+    if jobs <= 1:
+        by_fold = {s.fold: s for s in splits}
+        for fold, family, seed in tqdm(work, desc="evaluate", unit="job"):
+            outputs.append(run_job(by_fold[fold], family, config, seed, progress=True))
+        return outputs
+    with ProcessPoolExecutor(
+        max_workers=jobs, mp_context=get_context("spawn"), initializer=_init_worker, initargs=(splits,)
+    ) as pool:
+        futures = [pool.submit(_worker, fold, family, config, seed) for fold, family, seed in work]
+        for fut in tqdm(as_completed(futures), total=len(futures), desc="evaluate", unit="job"):
+            outputs.append(fut.result())
+    return outputs
+
+
+# -- aggregation -----------------------------------------------------------------------
+
+
+def aggregate(outputs: list[dict[str, Any]], models: Sequence[str]) -> tuple[list[dict], list[dict], dict]:
+    """Rows per model (pooled over folds and seeds), per-(seed, fold) rows, per-driver means."""
+    by_model: dict[str, list[tuple[int, int, dict]]] = {m: [] for m in models}
+    for out in outputs:
+        for name, drivers in out["results"].items():
+            for r in drivers:
+                by_model[name].append((out["seed"], out["fold"], r))
+    rows, fold_rows = [], []
+    per_driver: dict[str, dict[str, float]] = {}
+    for name in models:
+        records = by_model[name]
+        if not records:
+            continue
+        rows.append(_row(name, [r for _, _, r in records]))
+        keys = sorted({(seed, fold) for seed, fold, _ in records})
+        fold_values = []
+        for seed, fold in keys:
+            row = _row(name, [r for s, f, r in records if (s, f) == (seed, fold)])
+            fold_rows.append({"seed": seed, "fold": fold, **row})
+            fold_values.append(row["spacing_mse"])
+        rows[-1]["spacing_mse_fold_mean"] = float(np.mean(fold_values))
+        rows[-1]["spacing_mse_fold_std"] = float(np.std(fold_values, ddof=1)) if len(fold_values) > 1 else 0.0
+        driver_means: dict[str, list[float]] = {}
+        for _, _, r in records:
+            driver_means.setdefault(r["driver_id"], []).append(float(np.mean(r["spacing_mse"])))
+        per_driver[name] = {d: float(np.mean(v)) for d, v in sorted(driver_means.items())}
+    idm = next((r for r in rows if r["model"] == "idm"), None)
+    for r in rows:
+        r["vs_idm"] = r["spacing_mse"] / idm["spacing_mse"] if idm and idm["spacing_mse"] > 0 else None
+    return rows, fold_rows, per_driver
+
+
+def _row(name: str, records: list[dict]) -> dict[str, Any]:
+    mse = np.concatenate([r["spacing_mse"] for r in records])
+    speed = np.concatenate([r["speed_mse"] for r in records])
+    collided = np.concatenate([r["collided"] for r in records]).astype(bool)
+    driver_means = [float(np.mean(r["spacing_mse"])) for r in records]
+    return {
+        "model": name,
+        "spacing_mse": float(mse.mean()),
+        "spacing_mse_driver_median": float(np.median(driver_means)),
+        "speed_rmse": float(math.sqrt(speed.mean())),
+        "collisions": int(collided.sum()),
+        "collision_rate_permille": float(1000.0 * collided.mean()),
+        "query_events": int(mse.size),
+        "adapt_seconds_per_driver": float(np.mean([r["adapt_seconds"] for r in records])),
+    }
+
+
+def run_evaluation(
+    splits: list[Split],
+    config: EvalConfig,
+    *,
+    seeds: Sequence[int],
+    jobs: int,
+    models: Sequence[str] = MODEL_NAMES,
+) -> dict[str, Any]:
+    families = [f for f, names in FAMILIES.items() if any(n in models for n in names)]
+    started = time.perf_counter()
+    jobs = max(1, min(jobs, os.cpu_count() or 1, len(splits) * len(seeds) * len(families)))
+    outputs = run_jobs(splits, config, seeds, jobs=jobs, families=families)
+    rows, fold_rows, per_driver = aggregate(outputs, [m for m in MODEL_NAMES if m in models])
+    return {
+        "rows": rows,
+        "fold_rows": fold_rows,
+        "per_driver_spacing_mse": per_driver,
+        "split": [
+            {
+                "fold": s.fold,
+                "test_vehicles": s.test_vehicles,
+                "test_drivers": sorted(s.test),
+                "train_drivers": sorted(s.train),
+                "query_events": sum(len(split_support_query(e)[1]) for e in s.test.values()),
+                "support_events": sum(len(split_support_query(e)[0]) for e in s.test.values()),
+            }
+            for s in splits
+        ],
+        "seeds": list(seeds),
+        "jobs": [
+            {"seed": o["seed"], "fold": o["fold"], "family": o["family"], **o["info"]} for o in outputs
+        ],
+        "config": config.to_dict(),
+        "wall_seconds": time.perf_counter() - started,
+        "workers": jobs,
+    }
+
+
+def with_overrides(config: EvalConfig, **train_overrides: Any) -> EvalConfig:
+    overrides = {k: v for k, v in train_overrides.items() if v is not None}
+    return replace(config, train=replace(config.train, **overrides)) if overrides else config
