@@ -7,6 +7,7 @@ artifact stores, so both always agree.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any, Literal
@@ -29,8 +30,11 @@ class AdaptConfig:
     lr: float = 1e-3
     grad_clip: float = 10.0  # max global grad norm per driver and step
     scope: AdaptScope = "all"  # which tensors move: every weight, or only the IDM head
-    loss: str = "spacing_mse"  # closed-loop spacing MSE over the support events, m²
+    # inner loss over the support events: "spacing_mse" (closed-loop, m², the headline metric)
+    # or "spacing_rmse" (mean of per-event RMSE, m: less dominated by one diverging event)
+    loss: Literal["spacing_mse", "spacing_rmse"] = "spacing_mse"
     max_events: int = 64  # support events used per adaptation (the latest ones)
+    learned_lr: bool = False  # Meta-SGD: per-weight inner rates, meta-learned, in the artifact
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -45,10 +49,15 @@ def adapted_names(model: CarFollower, scope: AdaptScope) -> list[str]:
     return [n for n in names if n.startswith("w_head") or n.startswith("b_head")] if scope == "head" else names
 
 
-def support_loss(model: CarFollower, params: Params, batch: Batch) -> torch.Tensor:
-    """Mean closed-loop spacing MSE over the events; [D] for per-driver params [D, ...]."""
+def support_loss(
+    model: CarFollower, params: Params, batch: Batch, loss: str = "spacing_mse"
+) -> torch.Tensor:
+    """Mean closed-loop spacing loss over the events; [D] for per-driver params [D, ...]."""
     result = functional_call(model, params, (batch,))
-    return spacing_mse(result, batch).mean(-1)
+    mse = spacing_mse(result, batch)
+    if loss == "spacing_rmse":
+        return torch.sqrt(mse + 1e-6).mean(-1)
+    return mse.mean(-1)
 
 
 def per_driver(params: Params, drivers: int) -> Params:
@@ -65,6 +74,7 @@ def adapt(
     differentiable: bool = False,
     first_order: bool = False,
     steps: int | None = None,
+    inner_lrs: Params | None = None,
 ) -> tuple[Params, list[float]]:
     """Run the inner loop; returns the adapted params and the support loss before each step.
 
@@ -72,8 +82,11 @@ def adapt(
     depends only on its own slice, so one backward gives every driver's gradient.
     differentiable=False: plain adaptation (no graph kept). differentiable=True: MAML, with
     second-order gradients unless first_order (then the outer gradient flows through the
-    identity path only, i.e. first-order MAML).
+    identity path only, i.e. first-order MAML). `inner_lrs` (Meta-SGD) replaces the scalar
+    rate by one rate per weight, shaped like the weights.
     """
+    if config.learned_lr and inner_lrs is None:
+        raise ValueError("this adaptation uses learned inner rates (Meta-SGD): pass inner_lrs")
     steps = config.steps if steps is None else steps
     names = adapted_names(model, config.scope)
     batched = params[names[0]].dim() > dict(model.named_parameters())[names[0]].dim()
@@ -83,12 +96,13 @@ def adapt(
         fast = {n: p.detach().requires_grad_(n in names) for n, p in fast.items()}
     losses: list[float] = []
     for _ in range(steps):
-        loss = support_loss(model, fast, support)
+        loss = support_loss(model, fast, support, config.loss)
         losses.append(float(loss.detach().mean()))
         grads = torch.autograd.grad(loss.sum(), [fast[n] for n in names], create_graph=create_graph)
         grads = clip_grads(grads, config.grad_clip, batched=batched)
         for n, g in zip(names, grads, strict=True):
-            updated = fast[n] - config.lr * g
+            lr = inner_lrs[n] if inner_lrs is not None else config.lr
+            updated = fast[n] - lr * g
             fast[n] = updated if differentiable else updated.detach().requires_grad_()
     if not differentiable:
         fast = {n: p.detach() for n, p in fast.items()}
@@ -120,3 +134,26 @@ def delta(adapted: Params, meta_init: Params) -> Params:
 
 def apply_delta(meta_init: Params, d: Params) -> Params:
     return {n: (p + d[n]) if n in d else p for n, p in meta_init.items()}
+
+
+class InnerRates(torch.nn.Module):
+    """Meta-SGD's per-weight inner rates, kept positive as exp(log_rate)."""
+
+    def __init__(self, model: CarFollower, config: AdaptConfig):
+        super().__init__()
+        names = adapted_names(model, config.scope)
+        shapes = dict(model.named_parameters())
+        self.log_rates = torch.nn.ParameterDict(
+            {n: torch.nn.Parameter(torch.full_like(shapes[n].detach(), math.log(config.lr))) for n in names}
+        )
+
+    def forward(self) -> Params:
+        return {n: torch.exp(p) for n, p in self.log_rates.items()}
+
+    @classmethod
+    def from_rates(cls, model: CarFollower, config: AdaptConfig, rates: Params) -> InnerRates:
+        obj = cls(model, config)
+        with torch.no_grad():
+            for n, r in rates.items():
+                obj.log_rates[n].copy_(torch.log(r))
+        return obj

@@ -19,6 +19,7 @@ from safetensors.torch import save as save_safetensors
 from metafollower.adapt import AdaptConfig
 from metafollower.model import CarFollower, ModelConfig
 
+INNER_LR_PREFIX = "inner_lr."  # Meta-SGD rates share the weights file
 FORMAT = "metafollower-artifact"
 FORMAT_VERSION = 1
 WEIGHTS_FILE = "weights.safetensors"
@@ -36,6 +37,7 @@ class Artifact:
     model: CarFollower
     manifest: dict[str, Any]
     path: Path
+    inner_lrs: dict[str, torch.Tensor] | None = None
 
     @property
     def version(self) -> str:
@@ -61,10 +63,15 @@ def save_artifact(
     *,
     training: dict[str, Any],
     metrics: dict[str, Any] | None = None,
+    inner_lrs: dict[str, torch.Tensor] | None = None,
 ) -> dict[str, Any]:
     """Write the artifact directory atomically: build it beside the target, fsync, rename."""
     out_dir = Path(out_dir)
+    if adapt_config.learned_lr != (inner_lrs is not None):
+        raise ValueError("learned inner rates and adapt_config.learned_lr must come together")
     tensors = {n: p.detach().contiguous().cpu() for n, p in model.named_parameters()}
+    for n, r in (inner_lrs or {}).items():
+        tensors[INNER_LR_PREFIX + n] = r.detach().contiguous().cpu()
     weights = save_safetensors(tensors, metadata={"format": FORMAT})
     digest = sha256_bytes(weights)
     created = datetime.now(UTC).replace(microsecond=0)
@@ -85,6 +92,7 @@ def save_artifact(
     }
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    staging.chmod(0o755)  # mkdtemp makes it private; an artifact is meant to be read
     try:
         _write_synced(staging / WEIGHTS_FILE, weights)
         _write_synced(staging / MANIFEST_FILE, json.dumps(manifest, indent=2).encode())
@@ -155,14 +163,18 @@ def load_artifact(path: str | Path) -> Artifact:
         )
     try:
         config = ModelConfig.from_dict(manifest["model_config"])
-        AdaptConfig.from_dict(manifest["adaptation"])
+        adapt_config = AdaptConfig.from_dict(manifest["adaptation"])
         tensors = load_safetensors(weights)
+        rates = {n[len(INNER_LR_PREFIX) :]: t for n, t in tensors.items() if n.startswith(INNER_LR_PREFIX)}
+        weights_only = {n: t for n, t in tensors.items() if not n.startswith(INNER_LR_PREFIX)}
         model = CarFollower(config)
-        model.load_state_dict(tensors, strict=True)
+        model.load_state_dict(weights_only, strict=True)
+        if adapt_config.learned_lr != bool(rates):
+            raise ValueError("learned inner rates missing or unexpected")
     except (KeyError, TypeError, ValueError, RuntimeError) as e:
         first = str(e).splitlines()[0]
         raise ArtifactError(f"{path}: manifest and weights do not fit together ({first})") from None
     model.eval()
     for p in model.parameters():
         p.requires_grad_(False)
-    return Artifact(model=model, manifest=manifest, path=path)
+    return Artifact(model=model, manifest=manifest, path=path, inner_lrs=rates or None)

@@ -277,3 +277,30 @@ def summarize(events: Sequence[Event]) -> dict:
         },
         "dt": sorted({e.dt for e in events}),
     }
+
+
+def split_windows(event: Event, length: int, *, min_len: int) -> list[Event]:
+    """Non-overlapping windows of `length` samples (the trained event length); a remainder of
+    at least `min_len` samples is kept as a shorter window."""
+    n = len(event)
+    if n <= length:
+        return [event] if n >= min_len else []
+    out = []
+    for k, lo in enumerate(range(0, n, length)):
+        hi = min(lo + length, n)
+        if hi - lo < min_len:
+            break
+        out.append(
+            Event(
+                driver_id=event.driver_id,
+                event_id=f"{event.event_id}#{k}",
+                dt=event.dt,
+                spacing=event.spacing[lo:hi],
+                follower_speed=event.follower_speed[lo:hi],
+                leader_speed=event.leader_speed[lo:hi],
+                follower_accel=event.follower_accel[lo:hi],
+                t0=event.t0 + lo * event.dt,
+                accel_derived=event.accel_derived,
+            )
+        )
+    return out

@@ -29,7 +29,7 @@ from metafollower.idm import (
     idm_accel,
     unsquash,
 )
-from metafollower.simulate import Batch, Rollout, rollout
+from metafollower.simulate import Batch, rollout
 
 ModelKind = Literal["lstm", "lstm_idm"]
 N_FEATURES = 3  # spacing, follower speed, Δv (follower − leader)
@@ -78,9 +78,7 @@ def _linear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 class CarFollower(nn.Module):
-    """LSTM(-IDM) car-following policy; `forward(batch)` is the closed-loop rollout."""
-
-    stateful = True
+    """LSTM(-IDM) car-following network; `forward(batch)` is the closed-loop rollout."""
 
     def __init__(self, config: ModelConfig, init_idm: IDMParams | None = None):
         super().__init__()
@@ -111,6 +109,36 @@ class CarFollower(nn.Module):
             else:
                 self.b_head.zero_()
 
+    def bind(self, params: dict[str, torch.Tensor] | None = None) -> BoundNet:
+        """This network as a policy with explicit weights (the module's own when None).
+
+        The bound policy reads only `params` and the module's constant buffers, so several
+        threads may serve different drivers' weights from one module at once.
+        """
+        return BoundNet(self, dict(self.named_parameters()) if params is None else params)
+
+    def forward(self, batch: Batch, observed: bool = False, warmup: int | None = None) -> Any:
+        """Closed-loop rollout (a Rollout) after `warmup` observed steps (default: the window L).
+
+        observed=True reads the observed states only and returns (accelerations [*, T],
+        IDM parameters [*, T, P] or None). Under `functional_call` the substituted weights
+        are the ones bound here.
+        """
+        return self.bind().run(batch, observed=observed, warmup=warmup)
+
+
+class BoundNet:
+    """A CarFollower's computation with a given set of weights (possibly per-driver [D, ...])."""
+
+    stateful = True
+
+    def __init__(self, net: CarFollower, params: dict[str, torch.Tensor]):
+        self.config = net.config
+        self.w_gates, self.b_gates = params["w_gates"], params["b_gates"]
+        self.w_head, self.b_head = params["w_head"], params["b_head"]
+        self.feat_shift, self.feat_scale = net.feat_shift, net.feat_scale
+        self.bound_lo, self.bound_span = net.bound_lo, net.bound_span
+
     def initial_carry(self, shape: torch.Size) -> tuple[torch.Tensor, torch.Tensor]:
         zeros = self.w_gates.new_zeros(*shape, self.config.hidden)
         return zeros, zeros
@@ -137,11 +165,12 @@ class CarFollower(nn.Module):
         params = torch.addcmul(self.bound_lo, self.bound_span, torch.sigmoid(raw))  # [*, 5]
         return idm_accel(spacing, speed, dv, params, self.config.delta), (h, c), params
 
-    def forward(self, batch: Batch) -> Rollout:
-        return rollout(self, batch, warmup=self.config.history)
+    def run(self, batch: Batch, *, observed: bool = False, warmup: int | None = None) -> Any:
+        if observed:
+            return self._observed(batch)
+        return rollout(self, batch, warmup=self.config.history if warmup is None else warmup)
 
-    def teacher_forced(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Run over observed states only: accelerations [*, T] and IDM parameters [*, T, P]."""
+    def _observed(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor | None]:
         carry = self.initial_carry(batch.shape)
         accels, params = [], []
         for t in range(batch.steps):

@@ -152,7 +152,7 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
     s, v = obs_s[..., warmup - 1], obs_v[..., warmup - 1]
     for t in range(warmup - 1, T):
         a, carry, p = policy.step(s, v, obs_vl[..., t], carry)
-        a = a.clamp(-MAX_DECEL, MAX_ACCEL)
+        a = _straight_through(a, a.clamp(-MAX_DECEL, MAX_ACCEL))
         if t == warmup - 1:  # parameters may add batch dims (e.g. a calibration population)
             shape = torch.broadcast_shapes(a.shape, s.shape)
             s, v, a = s.expand(shape), v.expand(shape), a.expand(shape)
@@ -198,7 +198,21 @@ def _ballistic(v: torch.Tensor, a: torch.Tensor, dt: float) -> tuple[torch.Tenso
     """
     tau = (v / (-a).clamp(min=1e-6)).clamp(max=dt)
     a_tau = a * tau
-    return (v + a_tau).clamp(min=0.0), tau * (v + 0.5 * a_tau)
+    v_next = (v + a_tau).clamp(min=0.0)
+    dx = tau * (v + 0.5 * a_tau)
+    if not (v.requires_grad or a.requires_grad):
+        return v_next, dx
+    # A stopped follower that keeps braking has zero gradient: it could never learn to move
+    # off again. Values stay exact; gradients are those of the unclamped step.
+    a_dt = a * dt
+    return _straight_through(v + a_dt, v_next), _straight_through(dt * (v + 0.5 * a_dt), dx)
+
+
+def _straight_through(surrogate: torch.Tensor, exact: torch.Tensor) -> torch.Tensor:
+    """The value of `exact` with the gradient of `surrogate` (for limits that kill gradients)."""
+    if not surrogate.requires_grad:
+        return exact
+    return surrogate + (exact - surrogate).detach()
 
 
 def closed_loop_mask(batch: Batch, warmup: int) -> torch.Tensor:

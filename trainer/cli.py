@@ -37,6 +37,7 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--inner-steps", type=int, help="K, inner SGD steps (also used by the service)")
     g.add_argument("--inner-lr", type=float, help="α, inner SGD rate")
     g.add_argument("--scope", choices=["all", "head"], help="tensors the inner loop adapts")
+    g.add_argument("--learned-lr", action="store_true", default=None, help="Meta-SGD per-weight inner rates")
     g.add_argument("--first-order", action="store_true", default=None, help="first-order MAML")
     g.add_argument("--scratch-iters", type=int, help="Adam steps of the no-pre-train LSTM")
     g.add_argument("--finetune-steps", type=int, help="Adam steps of the fine-tune baselines")
@@ -50,7 +51,9 @@ def _train_config(args: argparse.Namespace, base):
     adapt = base.adapt
     adapt_over = {
         k: v
-        for k, v in {"steps": args.inner_steps, "lr": args.inner_lr, "scope": args.scope}.items()
+        for k, v in {
+            "steps": args.inner_steps, "lr": args.inner_lr, "scope": args.scope, "learned_lr": args.learned_lr,
+        }.items()
         if v is not None
     }
     if adapt_over:
@@ -110,6 +113,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="one fixed split, few iterations (~5 min)")
     p.add_argument("--models", nargs="+", help="subset of the eight rows")
     _add_train_options(p)
+
+    p = sub.add_parser("style", help="driving-style heat maps, dominant modes and distances")
+    p.add_argument("--events", required=True, help="canonical events file")
+    p.add_argument("--out", required=True, help="directory for the PNGs and style.json")
+    p.add_argument("--drivers", nargs="+", help="driver ids to analyse (default: all)")
+    p.add_argument(
+        "--thresholds",
+        choices=["paper", "fit"],
+        default="paper",
+        help="the paper's table, or gamma fits to every event of the file (paper)",
+    )
+    p.add_argument("--dpi", type=int, default=80, help="figure resolution (80)")
+    p.add_argument("--columns", type=int, default=5, help="drivers per row of dominant_modes.png")
     return parser
 
 
@@ -148,6 +164,7 @@ def cmd_train(args: argparse.Namespace) -> None:
     import numpy as np
     import torch
 
+    from metafollower.adapt import InnerRates
     from metafollower.artifact import save_artifact
     from metafollower.idm import IDMParams
     from metafollower.simulate import Batch
@@ -177,7 +194,9 @@ def cmd_train(args: argparse.Namespace) -> None:
     model = build_model(args.kind, events, tc, init_idm=IDMParams(**idm.params), seed=args.seed)
     pre = pretrain(model, pool, tc, seed=args.seed, progress=True)
     print(f"pre-trained: spacing MSE {np.mean(pre[-20:]):.2f} m² (last 20 batches)")
-    hist = meta_train(model, make_tasks(group_by_driver(events)), tc, seed=args.seed, progress=True)
+    rates = InnerRates(model, tc.adapt) if tc.adapt.learned_lr else None
+    hist = meta_train(model, make_tasks(group_by_driver(events)), tc, seed=args.seed, progress=True, rates=rates)
+    inner_lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
     final = float(np.mean(hist["query_loss"][-5:])) if hist["query_loss"] else None
     print(f"meta-trained: adapted query spacing MSE {final} m² (last 5 outer steps)")
     training = {
@@ -193,7 +212,7 @@ def cmd_train(args: argparse.Namespace) -> None:
     metrics: dict[str, Any] = {"pooled_idm_spacing_mse": idm.loss, "meta_train_query_spacing_mse": final}
     if metrics_rows is not None:
         metrics["evaluation"] = {"report": args.metrics, "rows": metrics_rows}
-    manifest = save_artifact(args.out, model, tc.adapt, training=training, metrics=metrics)
+    manifest = save_artifact(args.out, model, tc.adapt, training=training, metrics=metrics, inner_lrs=inner_lrs)
     print(f"wrote {args.out} ({manifest['version']}) in {training['seconds']:.0f} s")
 
 
@@ -252,11 +271,38 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     print(f"wrote {json_path} and {md_path}")
 
 
-COMMANDS = {"import": cmd_import, "synth": cmd_synth, "train": cmd_train, "evaluate": cmd_evaluate}
+def cmd_style(args: argparse.Namespace) -> None:
+    from trainer import style_report as sr
+
+    events = read_events(args.events)
+    drivers = sr.select_drivers(events, args.drivers, source=args.events)
+    thresholds = sr.choose_thresholds(args.thresholds, events)
+    command = "python -m trainer " + shlex.join(sys.argv[1:])
+    report = sr.build_report(
+        drivers, thresholds, source=args.events, command=command, dpi=args.dpi, columns=args.columns
+    )
+    if args.thresholds == "fit":
+        print("\n".join(sr.threshold_lines(thresholds)))
+    print("\n".join(sr.summary_lines(report.profiles) + sr.distance_lines(report.document)))
+    path = sr.write_report(report, Path(args.out))
+    print(f"wrote {len(report.figures)} figures and {path}")
+
+
+COMMANDS = {
+    "import": cmd_import,
+    "synth": cmd_synth,
+    "train": cmd_train,
+    "evaluate": cmd_evaluate,
+    "style": cmd_style,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    import torch
+
+    # The rollouts are small sequential ops: threads add contention, not speed.
+    torch.set_num_threads(1)
     try:
         COMMANDS[args.command](args)
     except (EventsError, ArtifactError, ValueError) as e:

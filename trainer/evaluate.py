@@ -20,6 +20,7 @@ import torch
 from torch.func import functional_call
 from tqdm.auto import tqdm
 
+from metafollower.adapt import InnerRates
 from metafollower.events import Event
 from metafollower.idm import IDMParams
 from metafollower.model import CarFollower
@@ -195,12 +196,15 @@ def run_job(split: Split, family: str, config: EvalConfig, seed: int, progress: 
                             steps=tc.finetune_steps, lr=tc.finetune_lr)
             record(finetuned_name, driver, _net_score(model, fast, query), time.perf_counter() - t0)
         t0 = time.perf_counter()
-        history = meta_train(model, make_tasks(split.train), tc, seed=seed, progress=progress, label=f"MAML {kind}")
+        rates = InnerRates(model, tc.adapt) if tc.adapt.learned_lr else None
+        history = meta_train(model, make_tasks(split.train), tc, seed=seed, progress=progress,
+                             label=f"MAML {kind}", rates=rates)
+        inner_lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
         info["meta_seconds"] = time.perf_counter() - t0
         info["meta_query_loss_first_last"] = [history["query_loss"][0], float(np.mean(history["query_loss"][-5:]))] if history["query_loss"] else None
         meta_init = {n: p.detach().clone() for n, p in model.named_parameters()}
         for driver, (support, query) in test.items():
-            fast, seconds = adapt_timed(model, meta_init, _latest(support, tc.adapt.max_events), tc.adapt)
+            fast, seconds = adapt_timed(model, meta_init, _latest(support, tc.adapt.max_events), tc.adapt, inner_lrs)
             record(maml_name, driver, _net_score(model, fast, query), seconds)
     info["seconds"] = time.perf_counter() - started
     return {
@@ -260,6 +264,8 @@ def aggregate(outputs: list[dict[str, Any]], models: Sequence[str]) -> tuple[lis
     by_model: dict[str, list[tuple[int, int, dict]]] = {m: [] for m in models}
     for out in outputs:
         for name, drivers in out["results"].items():
+            if name not in by_model:
+                continue  # trained alongside a requested model, not asked for
             for r in drivers:
                 by_model[name].append((out["seed"], out["fold"], r))
     rows, fold_rows = [], []

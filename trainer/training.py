@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from metafollower.adapt import AdaptConfig, Params, adapt, per_driver, support_loss
+from metafollower.adapt import AdaptConfig, InnerRates, Params, adapt, per_driver, support_loss
 from metafollower.events import Event
 from metafollower.idm import IDMParams
 from metafollower.model import CarFollower, ModelConfig, ModelKind
@@ -33,6 +33,7 @@ class TrainConfig:
     support_events: int = 8  # per driver and outer step
     query_events: int = 12
     meta_lr: float = 5e-4
+    rate_lr: float = 1e-2  # Meta-SGD: Adam rate of the log inner rates
     outer_clip: float = 10.0
     first_order: bool = False
     adapt: AdaptConfig = field(default_factory=AdaptConfig)
@@ -115,17 +116,17 @@ def pretrain(
         loss = support_loss(model, dict(model.named_parameters()), batch)
         opt.zero_grad()
         loss.backward()
-        _clip_and_step(model, opt, config.outer_clip)
+        _clip_and_step(list(model.parameters()), opt, config.outer_clip)
         sched.step()
         losses.append(float(loss.detach()))
     return losses
 
 
-def _clip_and_step(model: CarFollower, opt: torch.optim.Optimizer, clip: float) -> float:
-    for p in model.parameters():
+def _clip_and_step(weights: list[torch.Tensor], opt: torch.optim.Optimizer, clip: float) -> float:
+    for p in weights:
         if p.grad is not None:
             torch.nan_to_num_(p.grad, nan=0.0, posinf=0.0, neginf=0.0)
-    norm = float(torch.nn.utils.clip_grad_norm_(model.parameters(), clip))
+    norm = float(torch.nn.utils.clip_grad_norm_(weights, clip))
     opt.step()
     return norm
 
@@ -138,10 +139,18 @@ def meta_train(
     seed: int,
     progress: bool = False,
     label: str = "MAML",
+    rates: InnerRates | None = None,
 ) -> dict[str, list[float]]:
-    """MAML: inner loop on support events per driver, outer Adam on the adapted query loss."""
+    """MAML: inner loop on support events per driver, outer Adam on the adapted query loss.
+
+    With `rates` (Meta-SGD) the per-weight inner rates are meta-learned alongside.
+    """
     rng = np.random.default_rng(seed)
-    opt = torch.optim.Adam(model.parameters(), lr=config.meta_lr)
+    weights = list(model.parameters()) + (list(rates.parameters()) if rates is not None else [])
+    groups: list[dict[str, Any]] = [{"params": list(model.parameters()), "lr": config.meta_lr}]
+    if rates is not None:  # log-rates move on their own scale
+        groups.append({"params": list(rates.parameters()), "lr": config.rate_lr})
+    opt = torch.optim.Adam(groups)
     history: dict[str, list[float]] = {"query_loss": [], "support_before": [], "grad_norm": []}
     D = min(config.meta_batch, len(tasks))
     for _ in tqdm(range(config.meta_iters), desc=label, disable=not progress, leave=False):
@@ -154,12 +163,13 @@ def meta_train(
         )
         params = per_driver(dict(model.named_parameters()), D)
         fast, before = adapt(
-            model, params, support, config.adapt, differentiable=True, first_order=config.first_order
+            model, params, support, config.adapt, differentiable=True,
+            first_order=config.first_order, inner_lrs=rates() if rates is not None else None,
         )
         loss = support_loss(model, fast, query).mean()
         opt.zero_grad()
         loss.backward()
-        history["grad_norm"].append(_clip_and_step(model, opt, config.outer_clip))
+        history["grad_norm"].append(_clip_and_step(weights, opt, config.outer_clip))
         history["query_loss"].append(float(loss.detach()))
         history["support_before"].append(before[0] if before else math.nan)
     return history
@@ -189,8 +199,8 @@ def finetune(
 
 
 def adapt_timed(
-    model: CarFollower, params: Params, support: Batch, config: AdaptConfig
+    model: CarFollower, params: Params, support: Batch, config: AdaptConfig, inner_lrs: Params | None = None
 ) -> tuple[Params, float]:
     start = time.perf_counter()
-    fast, _ = adapt(model, params, support, config)
+    fast, _ = adapt(model, params, support, config, inner_lrs=inner_lrs)
     return fast, time.perf_counter() - start

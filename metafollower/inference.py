@@ -1,0 +1,137 @@
+"""Serving-side use of the model: one-step prediction from a history, and rollouts.
+
+Both bind a driver's weights to the network explicitly (thread-safe: the module itself is
+never modified), and the rollout is the trainer's closed-loop simulator.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from metafollower.adapt import Params
+from metafollower.model import CarFollower
+from metafollower.simulate import Batch, Rollout
+
+# A history longer than this is cut to its newest samples: in training the LSTM state never
+# ran longer than one event (15 s at 10 Hz).
+MAX_HISTORY = 150
+
+
+@dataclass
+class History:
+    """Observed states, oldest first; arrays of equal length ≥ 1."""
+
+    spacing: Sequence[float]
+    follower_speed: Sequence[float]
+    leader_speed: Sequence[float]
+
+    def __len__(self) -> int:
+        return len(self.spacing)
+
+
+def _front_padded(values: np.ndarray, length: int) -> np.ndarray:
+    """The newest `length` samples; a shorter history repeats its oldest sample in front."""
+    if len(values) >= length:
+        return values[len(values) - length :]
+    return np.concatenate([np.full(length - len(values), values[0], dtype=values.dtype), values])
+
+
+def _stack(series: Sequence[Sequence[float]], length: int) -> torch.Tensor:
+    return torch.from_numpy(
+        np.stack([_front_padded(np.asarray(s, dtype=np.float32), length) for s in series])
+    )
+
+
+def window_length(n: int, history: int) -> int:
+    """Samples the network reads for a history of n: at least its window, at most MAX_HISTORY."""
+    return min(max(n, history), MAX_HISTORY)
+
+
+def predict(
+    model: CarFollower, params: Params, histories: Sequence[History], *, dt: float
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Acceleration [B] after each history, and the IDM parameters [B, 5] (LSTM-IDM).
+
+    The network reads the history as it reads a warm-up: a history of exactly the window L
+    is the situation of the first simulated step in training. Histories are grouped by
+    length, so one history's answer never depends on the others sent with it.
+    """
+    accel = np.zeros(len(histories), dtype=np.float64)
+    idm = np.zeros((len(histories), 5)) if model.config.kind == "lstm_idm" else None
+    groups: dict[int, list[int]] = {}
+    for i, h in enumerate(histories):
+        groups.setdefault(window_length(len(h), model.config.history), []).append(i)
+    with torch.no_grad():
+        for n, idx in groups.items():
+            chosen = [histories[i] for i in idx]
+            s = _stack([h.spacing for h in chosen], n)
+            batch = Batch(
+                s,
+                _stack([h.follower_speed for h in chosen], n),
+                _stack([h.leader_speed for h in chosen], n),
+                torch.zeros_like(s),
+                torch.ones_like(s, dtype=torch.bool),
+                dt,
+            )
+            a, p = model.bind(params).run(batch, observed=True)
+            accel[idx] = a[:, -1].double().numpy()
+            if idm is not None and p is not None:
+                idm[idx] = p[:, -1].double().numpy()
+    return accel, idm
+
+
+def rollout(
+    model: CarFollower,
+    params: Params,
+    *,
+    leader_speed: Sequence[float],
+    dt: float,
+    initial_spacing: float | None = None,
+    initial_speed: float | None = None,
+    warmup: History | None = None,
+) -> tuple[Rollout, int]:
+    """Simulate the follower behind `leader_speed` (t = 0 … N−1); returns the rollout and the
+    index of t = 0 in its arrays.
+
+    The start state is (initial_spacing, initial_speed), held steady for the network's
+    window before t = 0; or the last sample of an observed `warmup`, whose earlier samples
+    the network reads first (the warm-up ends at t = 0).
+    """
+    leader = np.asarray(leader_speed, dtype=np.float32)
+    if warmup is not None:
+        w = min(len(warmup), MAX_HISTORY)
+        s_w = np.asarray(warmup.spacing, dtype=np.float32)[-w:]
+        v_w = np.asarray(warmup.follower_speed, dtype=np.float32)[-w:]
+        vl_w = np.asarray(warmup.leader_speed, dtype=np.float32)[-w:]
+    else:
+        if initial_spacing is None or initial_speed is None:
+            raise ValueError("give initial_spacing and initial_speed, or a warmup history")
+        w = model.config.history
+        s_w = np.full(w, initial_spacing, dtype=np.float32)
+        v_w = np.full(w, initial_speed, dtype=np.float32)
+        vl_w = np.full(w, leader[0], dtype=np.float32)
+    n = len(leader)
+    if n < 2:
+        raise ValueError("a rollout needs at least 2 leader samples")
+    start = w - 1  # t = 0 is the warm-up's last sample
+    T = start + n
+    spacing = np.empty(T, dtype=np.float32)
+    speed = np.empty(T, dtype=np.float32)
+    spacing[:w], speed[:w] = s_w, v_w
+    spacing[w:], speed[w:] = s_w[-1], v_w[-1]  # placeholders: simulated
+    lead = np.concatenate([vl_w[:-1], leader])
+    mask = np.ones(T, dtype=bool)
+    batch = Batch(
+        torch.from_numpy(spacing)[None],
+        torch.from_numpy(speed)[None],
+        torch.from_numpy(lead)[None],
+        torch.zeros(1, T),
+        torch.from_numpy(mask)[None],
+        dt,
+    )
+    with torch.no_grad():
+        result = model.bind(params).run(batch, warmup=w)
+    return result, start

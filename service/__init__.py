@@ -1,0 +1,1 @@
+"""MetaFollower service: the personalisation REST API over the shared model core."""

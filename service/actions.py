@@ -1,0 +1,214 @@
+"""What the routes do, as plain functions over the app state (keyword-only arguments)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+import uuid
+from pathlib import Path
+from typing import Any
+
+import structlog
+
+from metafollower.artifact import ArtifactError, read_manifest
+from metafollower.events import read_events, write_events
+from service import metrics, store
+from service.personalize import pack_delta, personalize, weights_with_delta
+from service.problems import Problem
+from service.registry import ActiveModel, DriverWeights
+from service.state import AppState
+
+log = structlog.get_logger("metafollower.service")
+
+
+def active_model(state: AppState) -> ActiveModel:
+    model = state.registry.active
+    if model is None:
+        raise Problem(503, f"no model is loaded: {state.registry.load_error or 'none registered'}")
+    return model
+
+
+def driver_weights(state: AppState, *, fleet_id: int, driver_id: str) -> tuple[ActiveModel, DriverWeights]:
+    """The weights to serve a driver: cached; on a miss one query for the active delta."""
+    model = active_model(state)
+    key = (fleet_id, driver_id)
+    cached = state.registry.cache.get(key, model.version)
+    if cached is not None:
+        return model, cached
+    with state.db.reading() as s:
+        data = store.active_delta_bytes(s, fleet_id=fleet_id, driver_id=driver_id, version=model.version)
+    weights = DriverWeights(model.version, weights_with_delta(model, data), data is not None)
+    state.registry.cache.put(key, weights)
+    return model, weights
+
+
+def adapt_driver(state: AppState, *, fleet_id: int, driver_id: str, steps: int | None) -> dict[str, Any]:
+    """Run the inner loop on the driver's stored events and store the delta (guarded)."""
+    model = active_model(state)
+    with state.db.reading() as s:
+        driver = store.get_driver_or_404(s, fleet_id=fleet_id, driver_id=driver_id)
+        events = store.load_events(s, driver=driver)
+        previous = store.active_adaptation(s, driver_pk=driver.id, version=model.version)
+        driver_pk = driver.id
+    if not events:
+        raise Problem(409, f"driver {driver_id!r} has no stored events to adapt on")
+    current = weights_with_delta(model, previous.delta) if previous is not None else None
+    try:
+        with metrics.ADAPT_SECONDS.time():
+            outcome = personalize(model, events, current=current, steps=steps)
+    except ValueError as e:
+        metrics.ADAPT_FAILURES.inc()
+        raise Problem(409, str(e)) from None
+    except Exception:
+        metrics.ADAPT_FAILURES.inc()
+        raise
+    data, digest = pack_delta(outcome.delta)
+    with state.db.writing() as s:
+        s.add(
+            store.Adaptation(
+                driver_pk=driver_pk, artifact_version=model.version, delta=data, delta_sha256=digest,
+                steps=outcome.steps, events_used=outcome.events_used, validation_events=outcome.validation_events,
+                support_loss_before=outcome.support_loss_before, support_loss_after=outcome.support_loss_after,
+                validation_before=outcome.validation_before, validation_after=outcome.validation_after,
+                activated=outcome.activated, reason=outcome.reason, duration_s=outcome.duration_s,
+            )
+        )
+    state.registry.cache.invalidate((fleet_id, driver_id))
+    metrics.ADAPTATIONS.labels(activated=str(outcome.activated).lower()).inc()
+    return {
+        "driver_id": driver_id,
+        "model_version": model.version,
+        "steps": outcome.steps,
+        "events_used": outcome.events_used,
+        "validation_events": outcome.validation_events,
+        "support_loss_before": outcome.support_loss_before,
+        "support_loss_after": outcome.support_loss_after,
+        "validation_before": outcome.validation_before,
+        "validation_after": outcome.validation_after,
+        "activated": outcome.activated,
+        "reason": outcome.reason,
+        "duration_s": outcome.duration_s,
+    }
+
+
+def register_model(state: AppState, *, path: str) -> dict[str, Any]:
+    """Verify an artifact directory fully (weights included) and record it."""
+    try:
+        loaded = ActiveModel.load(path)
+    except ArtifactError as e:
+        raise Problem(422, f"artifact refused: {e}") from None
+    with state.db.writing() as s:
+        row, _ = store.register_artifact(s, manifest=loaded.artifact.manifest, path=str(Path(path).resolve()))
+        return model_out(row)
+
+
+def activate_model(state: AppState, *, version: str) -> dict[str, Any]:
+    """Switch serving to `version`; on any verification failure the old model keeps serving."""
+    with state.db.reading() as s:
+        row = store.artifact_row(s, version=version)
+        if row is None:
+            raise Problem(404, f"model version {version!r} is not registered")
+        path, expected = row.path, row.weights_sha256
+    try:
+        loaded = ActiveModel.load(path)
+    except ArtifactError as e:
+        raise Problem(409, f"not activated, the current model keeps serving: {e}") from None
+    if loaded.artifact.manifest["weights_sha256"] != expected:
+        raise Problem(409, "not activated: the weights on disk differ from the registered ones")
+    with state.db.writing() as s:
+        store.mark_active(s, version=version)
+    state.registry.activate(loaded)
+    log.info("model activated", version=version)
+    with state.db.reading() as s:
+        row = store.artifact_row(s, version=version)
+        assert row is not None
+        return model_out(row)
+
+
+def model_out(row: store.Artifact) -> dict[str, Any]:
+    manifest = row.manifest
+    return {
+        "version": row.version,
+        "weights_sha256": row.weights_sha256,
+        "created": manifest.get("created"),
+        "active": row.active,
+        "path": row.path,
+        "metrics": manifest.get("metrics", {}),
+        "manifest": manifest,
+    }
+
+
+def readapt_all(state: AppState, *, fleet_id: int | None = None) -> dict[str, Any]:
+    """Re-adapt every driver with stored events for the active model (after a switch)."""
+    with state.db.reading() as s:
+        drivers = store.drivers_with_events(s, fleet_id=fleet_id)
+    activated, kept, failed = 0, 0, []
+    for fid, fleet_name, driver_id in drivers:
+        try:
+            result = adapt_driver(state, fleet_id=fid, driver_id=driver_id, steps=None)
+        except Problem as e:
+            failed.append({"fleet": fleet_name, "driver_id": driver_id, "error": e.detail})
+            continue
+        if result["activated"]:
+            activated += 1
+        else:
+            kept += 1
+    return {
+        "model_version": active_model(state).version,
+        "drivers": len(drivers),
+        "activated": activated,
+        "kept": kept,
+        "failed": failed,
+    }
+
+
+def export_events(state: AppState, *, fleet_id: int | None, path: Path) -> int:
+    """Write the stored events as a canonical events file (driver ids as FLEET/DRIVER)."""
+    events = []
+    with state.db.reading() as s:
+        for fid, fleet_name, driver_id in store.drivers_with_events(s, fleet_id=fleet_id):
+            driver = store.get_driver_or_404(s, fleet_id=fid, driver_id=driver_id)
+            for ev in store.load_events(s, driver=driver):
+                ev.driver_id = f"{fleet_name}.{driver_id}"
+                events.append(ev)
+    if events:
+        write_events(events, path)
+    return len(events)
+
+
+def retrain(state: AppState, *, params: dict[str, Any], fleet_id: int | None) -> dict[str, Any]:
+    """Run the trainer's CLI in a separate process on the stored (+ base) events."""
+    out_root = state.settings.artifact_dir.resolve()
+    out_root.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="retrain-") as tmp:
+        events_path = Path(tmp) / "events.csv"
+        stored = export_events(state, fleet_id=fleet_id, path=events_path)
+        base = params.get("base_events")
+        if base:
+            combined = read_events(base) + (read_events(events_path) if stored else [])
+            write_events(combined, events_path)
+        elif not stored:
+            raise ValueError("no stored events and no base_events file: nothing to train on")
+        out = out_root / f"retrain-{uuid.uuid4().hex[:12]}"
+        cmd = [sys.executable, "-m", "trainer", "train", "--events", str(events_path), "--out", str(out),
+               "--seed", str(params.get("seed", 0))]
+        if params.get("quick"):
+            cmd.append("--quick")
+        for flag in ("meta_iters", "pretrain_iters"):
+            if params.get(flag) is not None:
+                cmd += [f"--{flag.replace('_', '-')}", str(params[flag])]
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        if proc.returncode != 0:
+            tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
+            raise RuntimeError(f"trainer exited with {proc.returncode}: {tail[0]}")
+    manifest = read_manifest(out)
+    registered = register_model(state, path=str(out))
+    result: dict[str, Any] = {"version": manifest["version"], "path": str(out), "stored_events": stored,
+                              "registered": registered["version"]}
+    if params.get("activate"):
+        activate_model(state, version=manifest["version"])
+        result["activated"] = True
+        result["readapt"] = readapt_all(state)
+    return json.loads(json.dumps(result, default=str))

@@ -1,0 +1,93 @@
+"""Prediction and rollout for a driver (its delta, or the population model)."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import numpy as np
+from fastapi import APIRouter
+
+from metafollower import inference
+from service import actions
+from service.deps import FleetDep, StateDep
+from service.schemas import (
+    IDM_FIELDS,
+    BatchPredictIn,
+    BatchPredictOut,
+    DriverId,
+    History,
+    IDMParamsOut,
+    IDMSeriesOut,
+    PredictOut,
+    RolloutIn,
+    RolloutOut,
+)
+from service.validation import check_histories, check_rollout
+
+router = APIRouter(prefix="/v1/drivers", tags=["serving"])
+
+
+def _predict(state: StateDep, fleet_id: int, driver_id: str, histories: list[History]) -> list[PredictOut]:
+    model, weights = actions.driver_weights(state, fleet_id=fleet_id, driver_id=driver_id)
+    check_histories(histories, model, state.settings)
+    accel, idm = inference.predict(
+        model.model,
+        weights.params,
+        [inference.History(h.spacing, h.follower_speed, h.leader_speed) for h in histories],
+        dt=model.dt,
+    )
+    return [
+        PredictOut(
+            acceleration=float(accel[i]),
+            idm_params=IDMParamsOut(**dict(zip(IDM_FIELDS, map(float, idm[i]), strict=True))) if idm is not None else None,
+            personalized=weights.personalized,
+            model_version=model.version,
+        )
+        for i in range(len(histories))
+    ]
+
+
+@router.post("/{driver_id}/predict", response_model=PredictOut)
+def predict(driver_id: DriverId, body: History, state: StateDep, fleet: FleetDep) -> PredictOut:
+    """The driver's acceleration now, from its recent history (newest last)."""
+    return _predict(state, fleet.id, driver_id, [body])[0]
+
+
+@router.post("/{driver_id}/predict/batch", response_model=BatchPredictOut)
+def predict_batch(driver_id: DriverId, body: BatchPredictIn, state: StateDep, fleet: FleetDep) -> BatchPredictOut:
+    """Several histories of one driver at once."""
+    return BatchPredictOut(predictions=_predict(state, fleet.id, driver_id, body.histories))
+
+
+@router.post("/{driver_id}/rollout", response_model=RolloutOut)
+def rollout(driver_id: DriverId, body: RolloutIn, state: StateDep, fleet: FleetDep) -> RolloutOut:
+    """Simulate the driver behind a leader speed profile (closed loop, as in training)."""
+    model, weights = actions.driver_weights(state, fleet_id=fleet.id, driver_id=driver_id)
+    check_rollout(body, model, state.settings)
+    warmup = body.warmup
+    result, start = inference.rollout(
+        model.model,
+        weights.params,
+        leader_speed=body.leader_speed,
+        dt=model.dt,
+        initial_spacing=body.initial_spacing,
+        initial_speed=body.initial_follower_speed,
+        warmup=inference.History(warmup.spacing, warmup.follower_speed, warmup.leader_speed) if warmup else None,
+    )
+    n = len(body.leader_speed)
+    params = result.params[0, start : start + n].numpy() if result.params is not None else None
+    step = int(result.collision_step[0])
+    return RolloutOut(
+        spacing=_floats(result.spacing[0, start : start + n].numpy()),
+        follower_speed=_floats(result.follower_speed[0, start : start + n].numpy()),
+        follower_accel=_floats(result.follower_accel[0, start : start + n].numpy()),
+        idm_params=IDMSeriesOut(**{k: _floats(params[:, j]) for j, k in enumerate(IDM_FIELDS)}) if params is not None else None,
+        collision=bool(result.collided[0]),
+        collision_step=step - start if step >= 0 else None,
+        personalized=weights.personalized,
+        model_version=model.version,
+    )
+
+
+def _floats(a: np.ndarray) -> list[float]:
+    return np.asarray(a, dtype=np.float64).round(6).tolist()

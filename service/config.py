@@ -1,0 +1,96 @@
+"""Settings from the environment (METAFOLLOWER_*), validated once at start-up."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+from pydantic import SecretStr, field_validator, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+DEFAULT_ARTIFACT = PACKAGE_DIR / "artifacts" / "default"
+# Secrets that are obviously not secret; refused so a copied example never goes live.
+PLACEHOLDER_SECRETS = {"changethis", "changeme", "secret", "password", "key", "apikey", "admin", "test"}
+MIN_KEY_LENGTH = 12
+
+
+def _check_secret(value: str, what: str) -> None:
+    if value.lower() in PLACEHOLDER_SECRETS or len(value) < MIN_KEY_LENGTH:
+        raise ValueError(f"{what} is a placeholder or shorter than {MIN_KEY_LENGTH} characters")
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="METAFOLLOWER_", env_file=".env", extra="ignore")
+
+    database_url: str = "sqlite:///./metafollower.db"
+    artifact: Path = DEFAULT_ARTIFACT
+    api_keys: SecretStr | None = None  # "fleet:key,fleet:key"; unset: open, one default fleet
+    admin_key: SecretStr | None = None  # unset: the admin API is disabled
+    artifact_dir: Path = Path("./artifacts")  # where retraining jobs write new artifacts
+    auto_migrate: bool = True  # apply Alembic migrations at start-up
+    cache_size: int = 4096  # drivers whose adapted weights stay in memory (LRU)
+    cache_ttl_s: float = 30.0  # re-check the database after this long (several instances)
+    job_workers: int = 1
+    torch_threads: int = 1  # small tensors: one thread per request beats shared threads
+    max_body_bytes: int = 64 * 1024 * 1024
+    max_events_per_request: int = 200
+    max_event_samples: int = 36_000
+    max_histories: int = 1024
+    max_rollout_steps: int = 36_000
+    max_adapt_steps: int = 50
+    log_level: str = "INFO"
+    log_json: bool = True
+
+    @field_validator("api_keys")
+    @classmethod
+    def _keys_well_formed(cls, value: SecretStr | None) -> SecretStr | None:
+        if value is not None and value.get_secret_value().strip():
+            parse_fleet_keys(value.get_secret_value())
+            return value
+        return None
+
+    @field_validator("admin_key")
+    @classmethod
+    def _admin_not_placeholder(cls, value: SecretStr | None) -> SecretStr | None:
+        if value is None or not value.get_secret_value():
+            return None
+        _check_secret(value.get_secret_value(), "METAFOLLOWER_ADMIN_KEY")
+        return value
+
+    @model_validator(mode="after")
+    def _admin_key_is_not_a_fleet_key(self) -> Settings:
+        if self.admin_key and self.api_keys:
+            admin = self.admin_key.get_secret_value()
+            if admin in parse_fleet_keys(self.api_keys.get_secret_value()).values():
+                raise ValueError("METAFOLLOWER_ADMIN_KEY must differ from every fleet key")
+        return self
+
+    @property
+    def fleet_keys(self) -> dict[str, str]:
+        """Fleet name → key; empty when the service runs open."""
+        return parse_fleet_keys(self.api_keys.get_secret_value()) if self.api_keys else {}
+
+    @property
+    def is_sqlite(self) -> bool:
+        return self.database_url.startswith("sqlite")
+
+
+def parse_fleet_keys(text: str) -> dict[str, str]:
+    keys: dict[str, str] = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        fleet, sep, key = item.partition(":")
+        if not sep or not fleet.strip() or not key.strip():
+            raise ValueError("METAFOLLOWER_API_KEYS must be 'fleet:key,fleet:key'")
+        _check_secret(key.strip(), f"the key of fleet {fleet.strip()!r}")
+        if fleet.strip() in keys:
+            raise ValueError(f"fleet {fleet.strip()!r} is listed twice in METAFOLLOWER_API_KEYS")
+        keys[fleet.strip()] = key.strip()
+    if len(set(keys.values())) != len(keys):
+        raise ValueError("two fleets share one key in METAFOLLOWER_API_KEYS")
+    return keys
+
+
+@lru_cache
+def get_settings() -> Settings:
+    return Settings()

@@ -1,0 +1,30 @@
+"""FastAPI dependencies as Annotated aliases."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import Depends, Header, Request
+
+from service.security import Fleet
+from service.state import AppState
+
+
+def get_state(request: Request) -> AppState:
+    return request.app.state.mf  # type: ignore[no-any-return]
+
+
+StateDep = Annotated[AppState, Depends(get_state)]
+ApiKey = Annotated[str | None, Header(alias="X-API-Key", description="fleet or admin key")]
+
+
+def current_fleet(state: StateDep, x_api_key: ApiKey = None) -> Fleet:
+    return state.keys.fleet(x_api_key)
+
+
+def require_admin(state: StateDep, x_api_key: ApiKey = None) -> None:
+    state.keys.require_admin(x_api_key)
+
+
+FleetDep = Annotated[Fleet, Depends(current_fleet)]
+AdminDep = Annotated[None, Depends(require_admin)]

@@ -1,0 +1,49 @@
+"""The FastAPI app: `uvicorn service.main:app`."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+import structlog
+from fastapi import FastAPI
+
+from metafollower import __version__
+from service import logs
+from service import problems
+from service.api import admin, drivers, health, jobs, models, serving
+from service.config import Settings, get_settings
+from service.middleware import BodyLimit, RequestMetrics
+from service.startup import build_state
+
+log = structlog.get_logger("metafollower.service")
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or get_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        app.state.mf = build_state(settings)
+        try:
+            yield
+        finally:
+            app.state.mf.jobs.shutdown(wait=False)
+            app.state.mf.db.dispose()
+
+    logs.configure(settings.log_level, settings.log_json)
+    app = FastAPI(
+        title="MetaFollower",
+        version=__version__,
+        summary="Personalised car-following: a meta-learned LSTM-IDM adapted to each driver.",
+        lifespan=lifespan,
+    )
+    problems.install(app)
+    for router in (health.router, models.router, drivers.router, serving.router, jobs.router, admin.router):
+        app.include_router(router)
+    app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
+    app.add_middleware(RequestMetrics)
+    return app
+
+
+app = create_app()

@@ -1,0 +1,120 @@
+"""The active artifact and an LRU cache of drivers' adapted weights."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from metafollower.adapt import AdaptConfig, Params
+from metafollower.artifact import Artifact, load_artifact
+from metafollower.model import CarFollower
+
+
+@dataclass(frozen=True)
+class ActiveModel:
+    """A verified artifact ready to serve: its network and meta-initialisation."""
+
+    artifact: Artifact
+    meta_init: Params
+
+    @property
+    def version(self) -> str:
+        return self.artifact.version
+
+    @property
+    def model(self) -> CarFollower:
+        return self.artifact.model
+
+    @property
+    def adapt_config(self) -> AdaptConfig:
+        return self.artifact.adapt_config
+
+    @property
+    def dt(self) -> float:
+        return self.artifact.config.dt
+
+    @property
+    def window(self) -> int:
+        return self.artifact.config.history
+
+    @classmethod
+    def load(cls, path: str | Path) -> ActiveModel:
+        artifact = load_artifact(path)  # raises ArtifactError when anything is off
+        meta_init = {n: p.detach().clone() for n, p in artifact.model.named_parameters()}
+        return cls(artifact, meta_init)
+
+
+@dataclass(frozen=True)
+class DriverWeights:
+    version: str
+    params: Params
+    personalized: bool
+
+
+class DriverCache:
+    """Bounded LRU of (fleet, driver) → weights for one model version, with a TTL so that
+    several instances sharing a database see each other's adaptations eventually."""
+
+    def __init__(self, size: int, ttl_s: float):
+        self.size, self.ttl_s = size, ttl_s
+        self._items: OrderedDict[tuple[int, str], tuple[float, DriverWeights]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: tuple[int, str], version: str) -> DriverWeights | None:
+        with self._lock:
+            item = self._items.get(key)
+            if item is None:
+                return None
+            expires, weights = item
+            if weights.version != version or expires < time.monotonic():
+                del self._items[key]
+                return None
+            self._items.move_to_end(key)
+            return weights
+
+    def put(self, key: tuple[int, str], weights: DriverWeights) -> None:
+        with self._lock:
+            self._items[key] = (time.monotonic() + self.ttl_s, weights)
+            self._items.move_to_end(key)
+            while len(self._items) > self.size:
+                self._items.popitem(last=False)
+
+    def invalidate(self, key: tuple[int, str]) -> None:
+        with self._lock:
+            self._items.pop(key, None)
+
+    def clear(self) -> None:
+        with self._lock:
+            self._items.clear()
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+class Registry:
+    """Holds the active model; switching is atomic and clears the cache."""
+
+    def __init__(self, cache: DriverCache):
+        self.cache = cache
+        self._active: ActiveModel | None = None
+        self._lock = threading.Lock()
+        self.load_error: str | None = None
+
+    @property
+    def active(self) -> ActiveModel | None:
+        return self._active
+
+    def activate(self, model: ActiveModel) -> None:
+        with self._lock:
+            self._active = model
+            self.load_error = None
+            self.cache.clear()
+
+
+def configure_torch(threads: int) -> None:
+    torch.set_num_threads(max(1, threads))

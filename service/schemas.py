@@ -1,0 +1,247 @@
+"""Request and response bodies. Static limits live here; limits that depend on the artifact
+or the settings (dt, window, caps) are checked in `service.validation`."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any, Literal
+
+from fastapi import Path
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from metafollower.events import MAX_SPEED
+
+Spacing = Annotated[float, Field(gt=0.0, le=1000.0, allow_inf_nan=False)]
+Speed = Annotated[float, Field(ge=0.0, le=MAX_SPEED, allow_inf_nan=False)]
+Accel = Annotated[float, Field(ge=-30.0, le=30.0, allow_inf_nan=False)]
+Dt = Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False, description="sample interval, s")]
+ID_PATTERN = r"^[^\s/?#]+$"  # printable, no whitespace, usable in a URL path
+ExternalId = Annotated[str, Field(min_length=1, max_length=128, pattern=ID_PATTERN)]
+DriverId = Annotated[str, Path(min_length=1, max_length=128, pattern=ID_PATTERN, description="the fleet's own driver id")]
+HARD_SAMPLE_CAP = 1_000_000  # the schema's own bound; the configured caps are lower
+
+
+class _Body(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+def _equal_lengths(obj: BaseModel, fields: tuple[str, ...]) -> None:
+    lengths = {f: len(getattr(obj, f)) for f in fields if getattr(obj, f) is not None}
+    first = next(iter(lengths.values()))
+    for name, n in lengths.items():
+        if n != first:
+            raise ValueError(f"{name} has {n} samples, {fields[0]} has {first}: arrays must be of equal length")
+
+
+class History(_Body):
+    """Observed states, oldest first (newest last)."""
+
+    dt: Dt
+    spacing: list[Spacing] = Field(min_length=1, max_length=HARD_SAMPLE_CAP)
+    follower_speed: list[Speed] = Field(min_length=1, max_length=HARD_SAMPLE_CAP)
+    leader_speed: list[Speed] = Field(min_length=1, max_length=HARD_SAMPLE_CAP)
+
+    @model_validator(mode="after")
+    def _lengths(self) -> History:
+        _equal_lengths(self, ("spacing", "follower_speed", "leader_speed"))
+        return self
+
+
+class EventIn(History):
+    event_id: ExternalId
+    follower_accel: list[Accel] | None = Field(default=None, max_length=HARD_SAMPLE_CAP)
+
+    @model_validator(mode="after")
+    def _accel_length(self) -> EventIn:
+        _equal_lengths(self, ("spacing", "follower_accel"))
+        return self
+
+
+class EventsIn(_Body):
+    events: list[EventIn] = Field(min_length=1)
+
+
+class EventsAccepted(BaseModel):
+    accepted: int
+    duplicates: int
+    event_ids: list[str]
+
+
+class EventSummary(BaseModel):
+    event_id: str
+    samples: int
+    dt: float
+    accel_derived: bool
+    created: datetime
+
+
+class EventList(BaseModel):
+    driver_id: str
+    total: int
+    events: list[EventSummary]
+
+
+class DriverIn(_Body):
+    metadata: dict[str, Any] = Field(default_factory=dict)
+
+
+class AdaptationOut(BaseModel):
+    model_version: str
+    steps: int
+    events_used: int
+    validation_events: int
+    support_loss_before: float
+    support_loss_after: float
+    validation_before: float | None
+    validation_after: float | None
+    activated: bool
+    reason: str
+    duration_s: float
+    created: datetime
+
+
+class DriverOut(BaseModel):
+    driver_id: str
+    metadata: dict[str, Any]
+    event_count: int
+    adaptation: AdaptationOut | None = Field(description="the active delta for the active model")
+    created: datetime
+
+
+class AdaptIn(_Body):
+    steps: int | None = Field(default=None, ge=0, description="inner steps; default: the artifact's K")
+    wait: bool = True
+
+
+class AdaptResult(BaseModel):
+    driver_id: str
+    model_version: str
+    steps: int
+    events_used: int
+    validation_events: int
+    support_loss_before: float
+    support_loss_after: float
+    validation_before: float | None
+    validation_after: float | None
+    activated: bool
+    reason: str
+    duration_s: float
+
+
+JobStatus = Literal["pending", "running", "succeeded", "failed"]
+
+
+class JobOut(BaseModel):
+    job_id: str
+    kind: str
+    status: JobStatus
+    created: datetime
+    started: datetime | None
+    finished: datetime | None
+    params: dict[str, Any]
+    result: dict[str, Any] | None
+    error: str | None
+
+
+class JobAccepted(BaseModel):
+    job_id: str
+    status: JobStatus
+
+
+IDM_FIELDS = ("v0", "T", "s0", "a", "b")
+
+
+class IDMParamsOut(BaseModel):
+    v0: float = Field(description="desired speed, m/s")
+    T: float = Field(description="desired time headway, s")
+    s0: float = Field(description="minimum gap, m")
+    a: float = Field(description="maximum acceleration, m/s²")
+    b: float = Field(description="comfortable deceleration, m/s²")
+
+
+class PredictOut(BaseModel):
+    acceleration: float
+    idm_params: IDMParamsOut | None
+    personalized: bool
+    model_version: str
+
+
+class BatchPredictIn(_Body):
+    histories: list[History] = Field(min_length=1)
+
+
+class BatchPredictOut(BaseModel):
+    predictions: list[PredictOut]
+
+
+class RolloutIn(_Body):
+    dt: Dt
+    leader_speed: list[Speed] = Field(min_length=2, max_length=HARD_SAMPLE_CAP)
+    initial_spacing: Spacing | None = None
+    initial_follower_speed: Speed | None = None
+    warmup: History | None = Field(
+        default=None, description="observed history ending at the rollout's first step"
+    )
+
+    @model_validator(mode="after")
+    def _one_start(self) -> RolloutIn:
+        pair = (self.initial_spacing is not None, self.initial_follower_speed is not None)
+        if self.warmup is not None and any(pair):
+            raise ValueError("give either warmup or initial_spacing + initial_follower_speed, not both")
+        if self.warmup is None and not all(pair):
+            raise ValueError("give initial_spacing and initial_follower_speed, or a warmup history")
+        if self.warmup is not None and self.warmup.dt != self.dt:
+            raise ValueError(f"warmup.dt {self.warmup.dt} differs from dt {self.dt}")
+        return self
+
+
+class IDMSeriesOut(BaseModel):
+    v0: list[float]
+    T: list[float]
+    s0: list[float]
+    a: list[float]
+    b: list[float]
+
+
+class RolloutOut(BaseModel):
+    spacing: list[float]
+    follower_speed: list[float]
+    follower_accel: list[float]
+    idm_params: IDMSeriesOut | None
+    collision: bool
+    collision_step: int | None
+    personalized: bool
+    model_version: str
+
+
+class ModelOut(BaseModel):
+    version: str
+    weights_sha256: str
+    created: str | None
+    active: bool
+    path: str
+    metrics: dict[str, Any]
+    manifest: dict[str, Any]
+
+
+class RegisterModelIn(_Body):
+    path: str = Field(min_length=1, description="artifact directory on the server")
+
+
+class ActivateIn(_Body):
+    readapt: bool = Field(default=False, description="start a job re-adapting every driver")
+
+
+class RetrainIn(_Body):
+    base_events: str | None = Field(default=None, description="canonical events file on the server")
+    fleet: str | None = Field(default=None, description="only this fleet's stored events")
+    activate: bool = False
+    quick: bool = False
+    seed: int = 0
+    meta_iters: int | None = Field(default=None, ge=0, le=100_000)
+    pretrain_iters: int | None = Field(default=None, ge=0, le=100_000)
+
+
+class ActivationOut(BaseModel):
+    active: ModelOut
+    readapt_job: JobAccepted | None = None

@@ -1,0 +1,70 @@
+"""Start-up: migrate, sync fleets, load the model, recover jobs."""
+
+from __future__ import annotations
+
+import structlog
+
+from metafollower.artifact import ArtifactError
+from service import store
+from service.config import Settings
+from service.db import Database, upgrade
+from service.jobs import JobRunner
+from service.registry import ActiveModel, DriverCache, Registry, configure_torch
+from service.security import DEFAULT_FLEET, KeyRing
+from service.state import AppState
+
+log = structlog.get_logger("metafollower.service")
+
+
+def build_state(settings: Settings) -> AppState:
+    configure_torch(settings.torch_threads)
+    if settings.auto_migrate:
+        upgrade(settings.database_url)
+    db = Database(settings.database_url)
+    fleet_keys = settings.fleet_keys
+    with db.writing() as s:
+        fleet_ids = store.ensure_fleets(s, sorted(fleet_keys) or [DEFAULT_FLEET])
+    admin = settings.admin_key.get_secret_value() if settings.admin_key else None
+    keys = KeyRing(fleet_keys, admin, fleet_ids)
+    if keys.open:
+        log.warning("no METAFOLLOWER_API_KEYS: the service runs open, every caller is fleet 'default'")
+    if admin is None:
+        log.info("no METAFOLLOWER_ADMIN_KEY: the admin API is disabled")
+    registry = Registry(DriverCache(settings.cache_size, settings.cache_ttl_s))
+    load_model(db, registry, settings)
+    jobs = JobRunner(db, settings.job_workers)
+    if recovered := jobs.recover():
+        log.warning("jobs interrupted by a restart marked failed", count=recovered)
+    return AppState(settings=settings, db=db, registry=registry, keys=keys, jobs=jobs)
+
+
+def load_model(db: Database, registry: Registry, settings: Settings) -> None:
+    """Serve the model marked active in the database; the configured artifact is registered
+    at every start and becomes active when none is. A broken artifact never serves."""
+    try:
+        configured = ActiveModel.load(settings.artifact)
+    except ArtifactError as e:
+        configured = None
+        log.error("configured artifact refused", path=str(settings.artifact), error=str(e))
+        registry.load_error = f"configured artifact refused: {e}"
+    with db.writing() as s:
+        if configured is not None:
+            store.register_artifact(s, manifest=configured.artifact.manifest, path=str(settings.artifact.resolve()))
+        active = store.active_artifact_row(s)
+        if active is None and configured is not None:
+            store.mark_active(s, version=configured.version)
+            active_path, active_version = str(settings.artifact.resolve()), configured.version
+        elif active is not None:
+            active_path, active_version = active.path, active.version
+        else:
+            return
+    if configured is not None and configured.version == active_version:
+        registry.activate(configured)
+    else:
+        try:
+            registry.activate(ActiveModel.load(active_path))
+        except ArtifactError as e:
+            registry.load_error = f"active model {active_version} refused: {e}"
+            log.error("active artifact refused", version=active_version, error=str(e))
+            return
+    log.info("model loaded", version=active_version)

@@ -1,0 +1,20 @@
+"""Everything a request needs, built once at start-up and kept on app.state."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from service.config import Settings
+from service.db import Database
+from service.jobs import JobRunner
+from service.registry import Registry
+from service.security import KeyRing
+
+
+@dataclass
+class AppState:
+    settings: Settings
+    db: Database
+    registry: Registry
+    keys: KeyRing
+    jobs: JobRunner
