@@ -15,7 +15,8 @@ import structlog
 from metafollower.artifact import ArtifactError, read_manifest
 from metafollower.events import read_events, write_events
 from service import metrics, store
-from service.personalize import pack_delta, personalize, weights_with_delta
+from metafollower.personalize import personalize
+from service.personalize import pack_delta, weights_with_delta
 from service.problems import Problem
 from service.registry import ActiveModel, DriverWeights
 from service.state import AppState
@@ -57,7 +58,10 @@ def adapt_driver(state: AppState, *, fleet_id: int, driver_id: str, steps: int |
     current = weights_with_delta(model, previous.delta) if previous is not None else None
     try:
         with metrics.ADAPT_SECONDS.time():
-            outcome = personalize(model, events, current=current, steps=steps)
+            outcome = personalize(
+                model.model, model.meta_init, events, model.adapt_config,
+                inner_lrs=model.artifact.inner_lrs, current=current, steps=steps,
+            )
     except ValueError as e:
         metrics.ADAPT_FAILURES.inc()
         raise Problem(409, str(e)) from None

@@ -171,7 +171,7 @@ def cmd_train(args: argparse.Namespace) -> None:
     from metafollower.synthetic import generate
     from trainer.calibrate import calibrate
     from trainer.evaluate import QUICK, EvalConfig
-    from trainer.training import build_model, make_tasks, meta_train, pretrain
+    from trainer.training import build_model, make_tasks, meta_train, pretrain, split_validation
 
     base = QUICK if args.quick else EvalConfig()
     tc = _train_config(args, base.train)
@@ -195,7 +195,10 @@ def cmd_train(args: argparse.Namespace) -> None:
     pre = pretrain(model, pool, tc, seed=args.seed, progress=True)
     print(f"pre-trained: spacing MSE {np.mean(pre[-20:]):.2f} m² (last 20 batches)")
     rates = InnerRates(model, tc.adapt) if tc.adapt.learned_lr else None
-    hist = meta_train(model, make_tasks(group_by_driver(events)), tc, seed=args.seed, progress=True, rates=rates)
+    train_tasks, val_tasks = split_validation(
+        make_tasks(group_by_driver(events)), share=tc.validation_share, seed=args.seed
+    )
+    hist = meta_train(model, train_tasks, tc, seed=args.seed, progress=True, rates=rates, validation=val_tasks)
     inner_lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
     final = float(np.mean(hist["query_loss"][-5:])) if hist["query_loss"] else None
     print(f"meta-trained: adapted query spacing MSE {final} m² (last 5 outer steps)")
@@ -206,6 +209,8 @@ def cmd_train(args: argparse.Namespace) -> None:
         "pooled_idm": idm.params,
         "pretrain_loss_last": float(np.mean(pre[-20:])) if pre else None,
         "meta_query_loss_last": final,
+        "meta_validation": hist["validation"],
+        "meta_best_iteration": hist.get("best_iteration"),
         "seconds": time.perf_counter() - started,
         "command": "python -m trainer " + shlex.join(sys.argv[1:]),
     }

@@ -21,6 +21,7 @@ from torch.func import functional_call
 from tqdm.auto import tqdm
 
 from metafollower.adapt import InnerRates
+from metafollower.personalize import personalize
 from metafollower.events import Event
 from metafollower.idm import IDMParams
 from metafollower.model import CarFollower
@@ -28,13 +29,13 @@ from metafollower.simulate import Batch, Rollout, rollout, spacing_mse, speed_ms
 from trainer.calibrate import DEConfig, calibrate
 from trainer.training import (
     TrainConfig,
-    adapt_timed,
     build_model,
     finetune,
     make_tasks,
     meta_train,
     pretrain,
     split_support_query,
+    split_validation,
 )
 
 MODEL_NAMES = (
@@ -76,7 +77,7 @@ class EvalConfig:
 
 
 QUICK = EvalConfig(
-    train=TrainConfig(pretrain_iters=60, meta_iters=8, scratch_iters=30, finetune_steps=10),
+    train=TrainConfig(pretrain_iters=60, meta_iters=8, eval_every=4, scratch_iters=30, finetune_steps=10),
     pooled_de=DEConfig(maxiter=25, max_events=150),
     driver_de=DEConfig(maxiter=20, max_events=32),
 )
@@ -197,15 +198,22 @@ def run_job(split: Split, family: str, config: EvalConfig, seed: int, progress: 
             record(finetuned_name, driver, _net_score(model, fast, query), time.perf_counter() - t0)
         t0 = time.perf_counter()
         rates = InnerRates(model, tc.adapt) if tc.adapt.learned_lr else None
-        history = meta_train(model, make_tasks(split.train), tc, seed=seed, progress=progress,
-                             label=f"MAML {kind}", rates=rates)
+        train_tasks, val_tasks = split_validation(make_tasks(split.train), share=tc.validation_share, seed=seed)
+        history = meta_train(model, train_tasks, tc, seed=seed, progress=progress,
+                             label=f"MAML {kind}", rates=rates, validation=val_tasks)
+        info["meta_validation"] = history["validation"]
+        info["meta_best_iteration"] = history.get("best_iteration")
         inner_lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
         info["meta_seconds"] = time.perf_counter() - t0
         info["meta_query_loss_first_last"] = [history["query_loss"][0], float(np.mean(history["query_loss"][-5:]))] if history["query_loss"] else None
         meta_init = {n: p.detach().clone() for n, p in model.named_parameters()}
-        for driver, (support, query) in test.items():
-            fast, seconds = adapt_timed(model, meta_init, _latest(support, tc.adapt.max_events), tc.adapt, inner_lrs)
-            record(maml_name, driver, _net_score(model, fast, query), seconds)
+        activated = 0
+        for driver, (_, query) in test.items():
+            support_events = split_support_query(split.test[driver])[0]
+            outcome = personalize(model, meta_init, support_events, tc.adapt, inner_lrs=inner_lrs)
+            activated += outcome.activated
+            record(maml_name, driver, _net_score(model, outcome.params, query), outcome.duration_s)
+        info["deltas_activated"] = f"{activated}/{len(test)}"
     info["seconds"] = time.perf_counter() - started
     return {
         "fold": split.fold,

@@ -26,17 +26,19 @@ class TrainConfig:
     hidden: int = 32
     history: int = 10
     pretrain_iters: int = 400
-    pretrain_batch: int = 64
+    pretrain_batch: int = 128
     pretrain_lr: float = 3e-3
-    meta_iters: int = 100
-    meta_batch: int = 6  # drivers per outer step
-    support_events: int = 8  # per driver and outer step
-    query_events: int = 12
-    meta_lr: float = 5e-4
+    meta_iters: int = 40
+    meta_batch: int = 10  # drivers per outer step
+    support_events: int = 16  # per driver and outer step
+    query_events: int = 32
+    meta_lr: float = 2e-4
+    eval_every: int = 10  # MAML outer steps between validation checks
+    validation_share: float = 0.15  # meta-train drivers held out to pick the best MAML step
     rate_lr: float = 1e-2  # Meta-SGD: Adam rate of the log inner rates
     outer_clip: float = 10.0
     first_order: bool = False
-    adapt: AdaptConfig = field(default_factory=AdaptConfig)
+    adapt: AdaptConfig = field(default_factory=lambda: AdaptConfig(learned_lr=True))
     finetune_steps: int = 20  # baselines: Adam steps on the support events
     finetune_lr: float = 1e-3
     scratch_iters: int = 150  # "LSTM, no pre-train": Adam steps from a random init
@@ -140,10 +142,14 @@ def meta_train(
     progress: bool = False,
     label: str = "MAML",
     rates: InnerRates | None = None,
-) -> dict[str, list[float]]:
+    validation: Sequence[Task] = (),
+) -> dict[str, Any]:
     """MAML: inner loop on support events per driver, outer Adam on the adapted query loss.
 
-    With `rates` (Meta-SGD) the per-weight inner rates are meta-learned alongside.
+    With `rates` (Meta-SGD) the per-weight inner rates are meta-learned alongside. With
+    `validation` drivers, the adapted query loss on them is measured every `eval_every`
+    outer steps (and before the first) and the best weights are kept: the outer gradient
+    is noisy when a few diverging events dominate a batch.
     """
     rng = np.random.default_rng(seed)
     weights = list(model.parameters()) + (list(rates.parameters()) if rates is not None else [])
@@ -151,9 +157,17 @@ def meta_train(
     if rates is not None:  # log-rates move on their own scale
         groups.append({"params": list(rates.parameters()), "lr": config.rate_lr})
     opt = torch.optim.Adam(groups)
-    history: dict[str, list[float]] = {"query_loss": [], "support_before": [], "grad_norm": []}
+    history: dict[str, Any] = {"query_loss": [], "support_before": [], "grad_norm": [], "validation": []}
+    best: tuple[float, int, dict[str, torch.Tensor]] | None = None
     D = min(config.meta_batch, len(tasks))
-    for _ in tqdm(range(config.meta_iters), desc=label, disable=not progress, leave=False):
+    for it in tqdm(range(config.meta_iters + 1), desc=label, disable=not progress, leave=False):
+        if validation and (it % config.eval_every == 0 or it == config.meta_iters):
+            score = validation_loss(model, validation, config, rates)
+            history["validation"].append((it, score))
+            if best is None or score < best[0]:
+                best = (score, it, _snapshot(model, rates))
+        if it == config.meta_iters:
+            break
         chosen = rng.choice(len(tasks), size=D, replace=False)
         support = Batch.stack(
             [tasks[i].support.index(_sample(rng, tasks[i].support.shape[0], config.support_events)) for i in chosen]
@@ -172,7 +186,47 @@ def meta_train(
         history["grad_norm"].append(_clip_and_step(weights, opt, config.outer_clip))
         history["query_loss"].append(float(loss.detach()))
         history["support_before"].append(before[0] if before else math.nan)
+    if best is not None:
+        _restore(model, rates, best[2])
+        history["best_iteration"] = best[1]
     return history
+
+
+def validation_loss(model: CarFollower, tasks: Sequence[Task], config: TrainConfig, rates: InnerRates | None) -> float:
+    """Mean over drivers of the query spacing MSE after the inner loop on their support."""
+    params = {n: p.detach() for n, p in model.named_parameters()}
+    lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
+    scores = []
+    for task in tasks:
+        support = task.support.index(slice(max(0, task.support.shape[0] - config.adapt.max_events), None))
+        fast, _ = adapt(model, params, support, config.adapt, inner_lrs=lrs)
+        with torch.no_grad():
+            scores.append(float(support_loss(model, fast, task.query)))
+    return float(np.mean(scores))
+
+
+def _snapshot(model: CarFollower, rates: InnerRates | None) -> dict[str, torch.Tensor]:
+    state = {f"net.{n}": p.detach().clone() for n, p in model.named_parameters()}
+    if rates is not None:
+        state.update({f"rate.{n}": p.detach().clone() for n, p in rates.named_parameters()})
+    return state
+
+
+def _restore(model: CarFollower, rates: InnerRates | None, state: dict[str, torch.Tensor]) -> None:
+    with torch.no_grad():
+        for n, p in model.named_parameters():
+            p.copy_(state[f"net.{n}"])
+        if rates is not None:
+            for n, p in rates.named_parameters():
+                p.copy_(state[f"rate.{n}"])
+
+
+def split_validation(tasks: Sequence[Task], *, share: float, seed: int) -> tuple[list[Task], list[Task]]:
+    """Hold out a share of the meta-train drivers (at least 2, if 6 or more) for model selection."""
+    n_val = max(2, round(len(tasks) * share)) if len(tasks) >= 6 and share > 0 else 0
+    order = np.random.default_rng(seed + 7919).permutation(len(tasks))
+    held = set(order[:n_val].tolist())
+    return [t for i, t in enumerate(tasks) if i not in held], [t for i, t in enumerate(tasks) if i in held]
 
 
 def make_tasks(drivers: dict[str, list[Event]]) -> list[Task]:
@@ -196,11 +250,3 @@ def finetune(
         torch.nn.utils.clip_grad_norm_(fast.values(), 10.0)
         opt.step()
     return {n: p.detach() for n, p in fast.items()}
-
-
-def adapt_timed(
-    model: CarFollower, params: Params, support: Batch, config: AdaptConfig, inner_lrs: Params | None = None
-) -> tuple[Params, float]:
-    start = time.perf_counter()
-    fast, _ = adapt(model, params, support, config, inner_lrs=inner_lrs)
-    return fast, time.perf_counter() - start

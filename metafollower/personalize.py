@@ -1,0 +1,119 @@
+"""A driver's personalisation: the inner loop on its events, activated only if it helps.
+
+A few steps can diverge on an unlucky driver (the simulated gap runs away without any
+collision). The newest share of the driver's events is therefore held out: the adapted
+weights replace what the driver is served now only if they lower the closed-loop spacing
+error there. Evaluation and service run this same function.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import dataclass
+
+import torch
+
+from metafollower.adapt import AdaptConfig, Params, adapt, delta, support_loss
+from metafollower.events import Event, split_windows
+from metafollower.model import CarFollower
+from metafollower.simulate import Batch
+
+EVENT_WINDOW = 150  # samples: long events are cut to the length the network was trained on
+
+
+@dataclass
+class Outcome:
+    params: Params  # what the driver should be served: adapted if activated, else current
+    delta: Params  # adapted − meta-init (also when not activated, for the record)
+    steps: int
+    events_used: int
+    validation_events: int
+    support_loss_before: float
+    support_loss_after: float
+    validation_before: float | None
+    validation_after: float | None
+    activated: bool
+    reason: str
+    duration_s: float
+
+
+def split_for_guard(events: list[Event], share: float) -> tuple[list[Event], list[Event]]:
+    """Older events adapt, the newest `share` validate (none with a single event or share 0)."""
+    if len(events) < 2 or share <= 0:
+        return events, []
+    n_val = max(1, round(len(events) * share))
+    return events[:-n_val], events[-n_val:]
+
+
+def windows_batch(events: list[Event], *, min_len: int, cap: int) -> Batch | None:
+    """Events cut to the trained length, the newest `cap` windows, as one padded batch."""
+    windows = [w for ev in events for w in split_windows(ev, EVENT_WINDOW, min_len=min_len)]
+    return Batch.from_events(windows[-cap:]) if windows else None
+
+
+def _loss(model: CarFollower, params: Params, batch: Batch) -> float:
+    with torch.no_grad():
+        return float(support_loss(model, params, batch))
+
+
+def personalize(
+    model: CarFollower,
+    meta_init: Params,
+    events: list[Event],
+    config: AdaptConfig,
+    *,
+    inner_lrs: Params | None = None,
+    current: Params | None = None,
+    steps: int | None = None,
+) -> Outcome:
+    """Adapt the meta-initialisation to a driver's events (oldest first).
+
+    `current` is what the driver is served now (its previous delta applied); None means the
+    population model (the meta-initialisation).
+    """
+    started = time.perf_counter()
+    min_len = model.config.history + 1
+    adapt_events, validation_events = split_for_guard(events, config.validation_share)
+    support = windows_batch(adapt_events, min_len=min_len, cap=config.max_events)
+    if support is None:
+        raise ValueError(f"no event is longer than the model's window ({model.config.history} samples)")
+    validation = windows_batch(validation_events, min_len=min_len, cap=config.max_events)
+    net = copy.deepcopy(model)  # adapt() swaps weights inside the module: use a private copy
+    fast, losses = adapt(net, meta_init, support, config, steps=steps, inner_lrs=inner_lrs)
+    after = _loss(net, fast, support)
+    before = losses[0] if losses else after
+    baseline = current if current is not None else meta_init
+    served = "its previous delta" if current is not None else "the population model"
+    val_before = val_after = None
+    if validation is not None:
+        val_before, val_after = _loss(net, baseline, validation), _loss(net, fast, validation)
+        activated = math.isfinite(val_after) and val_after < val_before
+        reason = (
+            f"validation spacing MSE {val_after:.3g} m² < {val_before:.3g} m² of {served}"
+            if activated
+            else f"kept {served}: validation spacing MSE {val_after:.3g} m² is not below {val_before:.3g} m²"
+        )
+    else:
+        ref = _loss(net, baseline, support) if current is not None else before
+        activated = math.isfinite(after) and after <= ref
+        reason = (
+            f"no held-out events: judged on the adaptation events ({after:.3g} m² vs {ref:.3g} m²)"
+            if activated
+            else f"kept {served}: no held-out events and no improvement on the adaptation events"
+        )
+    return Outcome(
+        params=fast if activated else baseline,
+        delta=delta(fast, meta_init),
+        steps=config.steps if steps is None else steps,
+        events_used=support.shape[0],
+        validation_events=validation.shape[0] if validation is not None else 0,
+        support_loss_before=before,
+        support_loss_after=after,
+        validation_before=val_before,
+        validation_after=val_after,
+        activated=activated,
+        reason=reason,
+        duration_s=time.perf_counter() - started,
+    )
