@@ -47,7 +47,11 @@ class AdaptConfig:
 
 def adapted_names(model: CarFollower, scope: AdaptScope) -> list[str]:
     names = [n for n, _ in model.named_parameters()]
-    return [n for n in names if n.startswith("w_head") or n.startswith("b_head")] if scope == "head" else names
+    return (
+        [n for n in names if n.startswith("w_head") or n.startswith("b_head")]
+        if scope == "head"
+        else names
+    )
 
 
 def support_loss(
@@ -99,8 +103,8 @@ def adapt(
     for _ in range(steps):
         loss = support_loss(model, fast, support, config.loss)
         losses.append(float(loss.detach().mean()))
-        grads = torch.autograd.grad(loss.sum(), [fast[n] for n in names], create_graph=create_graph)
-        grads = clip_grads(grads, config.grad_clip, batched=batched)
+        raw = torch.autograd.grad(loss.sum(), [fast[n] for n in names], create_graph=create_graph)
+        grads = clip_grads(raw, config.grad_clip, batched=batched)
         for n, g in zip(names, grads, strict=True):
             lr = inner_lrs[n] if inner_lrs is not None else config.lr
             updated = fast[n] - lr * g
@@ -114,14 +118,14 @@ def clip_grads(
     grads: Sequence[torch.Tensor], max_norm: float, *, batched: bool
 ) -> list[torch.Tensor]:
     """Scale gradients to a global norm ≤ max_norm (per driver when batched); NaNs become 0."""
-    grads = [torch.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0) for g in grads]
+    clean = [torch.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0) for g in grads]
     if batched:
-        sq = sum(g.pow(2).flatten(1).sum(1) for g in grads)  # [D]
+        sq = torch.stack([g.pow(2).flatten(1).sum(1) for g in clean]).sum(0)  # [D]
         scale = (max_norm / (torch.sqrt(sq) + 1e-12)).clamp(max=1.0)
-        return [g * scale.view(-1, *([1] * (g.dim() - 1))) for g in grads]
-    norm = torch.sqrt(sum(g.pow(2).sum() for g in grads))
+        return [g * scale.view(-1, *([1] * (g.dim() - 1))) for g in clean]
+    norm = torch.sqrt(torch.stack([g.pow(2).sum() for g in clean]).sum())
     scale = (max_norm / (norm + 1e-12)).clamp(max=1.0)
-    return [g * scale for g in grads]
+    return [g * scale for g in clean]
 
 
 def delta(adapted: Params, meta_init: Params) -> Params:
@@ -145,7 +149,10 @@ class InnerRates(torch.nn.Module):
         names = adapted_names(model, config.scope)
         shapes = dict(model.named_parameters())
         self.log_rates = torch.nn.ParameterDict(
-            {n: torch.nn.Parameter(torch.full_like(shapes[n].detach(), math.log(config.lr))) for n in names}
+            {
+                n: torch.nn.Parameter(torch.full_like(shapes[n].detach(), math.log(config.lr)))
+                for n in names
+            }
         )
 
     def forward(self) -> Params:

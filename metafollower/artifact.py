@@ -84,7 +84,10 @@ def save_artifact(
         "weights_file": WEIGHTS_FILE,
         "weights_sha256": digest,
         "model_config": cfg.to_dict(),
-        "normalisation": {"feature_mean": list(cfg.feature_mean), "feature_std": list(cfg.feature_std)},
+        "normalisation": {
+            "feature_mean": list(cfg.feature_mean),
+            "feature_std": list(cfg.feature_std),
+        },
         "idm_bounds": {k: list(v) for k, v in cfg.bounds.items()},
         "adaptation": adapt_config.to_dict(),
         "training": training,
@@ -165,7 +168,11 @@ def load_artifact(path: str | Path) -> Artifact:
         config = ModelConfig.from_dict(manifest["model_config"])
         adapt_config = AdaptConfig.from_dict(manifest["adaptation"])
         tensors = load_safetensors(weights)
-        rates = {n[len(INNER_LR_PREFIX) :]: t for n, t in tensors.items() if n.startswith(INNER_LR_PREFIX)}
+        rates = {
+            n[len(INNER_LR_PREFIX) :]: t
+            for n, t in tensors.items()
+            if n.startswith(INNER_LR_PREFIX)
+        }
         weights_only = {n: t for n, t in tensors.items() if not n.startswith(INNER_LR_PREFIX)}
         model = CarFollower(config)
         model.load_state_dict(weights_only, strict=True)

@@ -58,7 +58,7 @@ class Event:
 def smoothed_accel(speed: np.ndarray, dt: float) -> np.ndarray:
     """Acceleration from speed by a Savitzky–Golay differentiator (plain differences are noisy)."""
     n = len(speed)
-    window = int(round(SAVGOL_WINDOW_S / dt)) | 1  # odd
+    window = round(SAVGOL_WINDOW_S / dt) | 1  # odd
     window = min(window, n if n % 2 else n - 1)
     if window <= SAVGOL_ORDER:
         return np.gradient(speed, dt) if n > 1 else np.zeros(n)
@@ -91,7 +91,8 @@ def validate_event(event: Event, *, source: str = "events") -> None:
         bad = np.flatnonzero((values < 0) | (values > MAX_SPEED))
         if bad.size:
             raise EventsError(
-                f"{where}: {name} {values[bad[0]]} at sample {bad[0]} is outside [0, {MAX_SPEED}] m/s"
+                f"{where}: {name} {values[bad[0]]} at sample {bad[0]} "
+                f"is outside [0, {MAX_SPEED}] m/s"
             )
 
 
@@ -113,9 +114,7 @@ def group_by_driver(events: Iterable[Event]) -> dict[str, list[Event]]:
     return drivers
 
 
-def require_min_events(
-    drivers: dict[str, list[Event]], min_events: int, *, source: str
-) -> None:
+def require_min_events(drivers: dict[str, list[Event]], min_events: int, *, source: str) -> None:
     for driver_id, evs in drivers.items():
         if len(evs) < min_events:
             raise EventsError(

@@ -67,7 +67,7 @@ def idm_accel(
 
 
 def equilibrium_gap(speed: float, p: IDMParams, delta: float = DEFAULT_DELTA) -> float:
-    """Gap at which an IDM follower at constant `speed` behind an equal-speed leader keeps 0 m/s²."""
+    """Gap at which an IDM follower at constant `speed` behind an equal-speed leader has a = 0."""
     free = (speed / p.v0) ** delta
     if free >= 1.0:
         return math.inf

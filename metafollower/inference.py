@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+
 from metafollower.adapt import Params
 from metafollower.model import CarFollower
 from metafollower.simulate import Batch, Rollout

@@ -69,7 +69,7 @@ class ModelConfig:
 
 
 def _linear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """x [..., in] @ w [in, out] + b [out]; or per-driver x [D, E, in], w [D, in, out], b [D, out]."""
+    """x [..., in] @ w [in, out] + b [out]; per driver: x [D, E, in], w [D, in, out], b [D, out]."""
     if w.dim() == 3:
         return torch.baddbmm(b.unsqueeze(1), x, w)
     if x.dim() == 2:
@@ -136,8 +136,10 @@ class BoundNet:
         self.config = net.config
         self.w_gates, self.b_gates = params["w_gates"], params["b_gates"]
         self.w_head, self.b_head = params["w_head"], params["b_head"]
-        self.feat_shift, self.feat_scale = net.feat_shift, net.feat_scale
-        self.bound_lo, self.bound_span = net.bound_lo, net.bound_span
+        self.feat_shift: torch.Tensor = net.get_buffer("feat_shift")
+        self.feat_scale: torch.Tensor = net.get_buffer("feat_scale")
+        self.bound_lo: torch.Tensor = net.get_buffer("bound_lo")
+        self.bound_span: torch.Tensor = net.get_buffer("bound_span")
 
     def initial_carry(self, shape: torch.Size) -> tuple[torch.Tensor, torch.Tensor]:
         zeros = self.w_gates.new_zeros(*shape, self.config.hidden)
@@ -175,7 +177,10 @@ class BoundNet:
         accels, params = [], []
         for t in range(batch.steps):
             a, carry, p = self.step(
-                batch.spacing[..., t], batch.follower_speed[..., t], batch.leader_speed[..., t], carry
+                batch.spacing[..., t],
+                batch.follower_speed[..., t],
+                batch.leader_speed[..., t],
+                carry,
             )
             accels.append(a)
             if p is not None:
@@ -188,7 +193,9 @@ class FixedLaw:
 
     stateful = False
 
-    def __init__(self, kind: Literal["idm", "ghr"], params: torch.Tensor, delta: float = DEFAULT_DELTA):
+    def __init__(
+        self, kind: Literal["idm", "ghr"], params: torch.Tensor, delta: float = DEFAULT_DELTA
+    ):
         self.kind = kind
         self.params = params
         self.delta = delta

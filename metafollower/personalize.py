@@ -78,7 +78,9 @@ def personalize(
     adapt_events, validation_events = split_for_guard(events, config.validation_share)
     support = windows_batch(adapt_events, min_len=min_len, cap=config.max_events)
     if support is None:
-        raise ValueError(f"no event is longer than the model's window ({model.config.history} samples)")
+        raise ValueError(
+            f"no event is longer than the model's window ({model.config.history} samples)"
+        )
     validation = windows_batch(validation_events, min_len=min_len, cap=config.max_events)
     net = copy.deepcopy(model)  # adapt() swaps weights inside the module: use a private copy
     fast, losses = adapt(net, meta_init, support, config, steps=steps, inner_lrs=inner_lrs)
@@ -93,7 +95,8 @@ def personalize(
         reason = (
             f"validation spacing MSE {val_after:.3g} m² < {val_before:.3g} m² of {served}"
             if activated
-            else f"kept {served}: validation spacing MSE {val_after:.3g} m² is not below {val_before:.3g} m²"
+            else f"kept {served}: validation spacing MSE {val_after:.3g} m² "
+            f"is not below {val_before:.3g} m²"
         )
     else:
         ref = _loss(net, baseline, support) if current is not None else before

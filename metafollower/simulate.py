@@ -67,13 +67,11 @@ class Batch:
         """Stack equally shaped batches along a new leading dim (drivers)."""
         T = max(b.steps for b in batches)
         padded = [b.pad_to(T) for b in batches]
-        return cls(
-            *(torch.stack([getattr(b, f) for b in padded]) for f in _TENSOR_FIELDS),
-            dt=batches[0].dt,
-        )
+        s, v, vl, a, m = (torch.stack([getattr(b, f) for b in padded]) for f in _TENSOR_FIELDS)
+        return cls(s, v, vl, a, m, batches[0].dt)
 
     def pad_to(self, T: int) -> Batch:
-        if T == self.steps:
+        if self.steps == T:
             return self
         extra = T - self.steps
 
@@ -90,14 +88,15 @@ class Batch:
         )
 
     def index(self, idx: Any) -> Batch:
-        return Batch(*(getattr(self, f)[idx] for f in _TENSOR_FIELDS), dt=self.dt)
+        s, v, vl, a, m = (getattr(self, f)[idx] for f in _TENSOR_FIELDS)
+        return Batch(s, v, vl, a, m, self.dt)
 
 
 _TENSOR_FIELDS = ("spacing", "follower_speed", "leader_speed", "follower_accel", "mask")
 
 
 class Policy(Protocol):
-    """A car-following law: accelerations from (spacing, speed, leader speed) and a carried state."""
+    """A car-following law: accelerations from (spacing, speed, leader speed) and a carry."""
 
     stateful: bool
 
@@ -224,7 +223,9 @@ def closed_loop_mask(batch: Batch, warmup: int) -> torch.Tensor:
 
 def spacing_mse(result: Rollout, batch: Batch) -> torch.Tensor:
     """Per-event closed-loop spacing MSE [*batch] in m²."""
-    return _masked_mean((result.spacing - batch.spacing) ** 2, closed_loop_mask(batch, result.warmup))
+    return _masked_mean(
+        (result.spacing - batch.spacing) ** 2, closed_loop_mask(batch, result.warmup)
+    )
 
 
 def speed_mse(result: Rollout, batch: Batch) -> torch.Tensor:

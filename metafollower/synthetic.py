@@ -15,7 +15,13 @@ from metafollower.idm import IDM_BOUNDS, IDM_PARAM_NAMES, IDMParams, equilibrium
 from metafollower.simulate import Batch, rollout
 
 # Population of drivers: (mean, relative spread) per IDM parameter.
-POPULATION = {"v0": (30.0, 0.12), "T": (1.4, 0.35), "s0": (2.5, 0.35), "a": (1.2, 0.3), "b": (1.8, 0.3)}
+POPULATION = {
+    "v0": (30.0, 0.12),
+    "T": (1.4, 0.35),
+    "s0": (2.5, 0.35),
+    "a": (1.2, 0.3),
+    "b": (1.8, 0.3),
+}
 
 
 def sample_driver(rng: np.random.Generator) -> IDMParams:
@@ -76,7 +82,7 @@ def generate(
 ) -> list[Event]:
     """Events of `drivers` synthetic drivers, each driver's events in chronological order."""
     rng = np.random.default_rng(seed)
-    steps = int(round(seconds / dt))
+    steps = round(seconds / dt)
     out: list[Event] = []
     for d in range(drivers):
         base = sample_driver(rng)
@@ -88,8 +94,12 @@ def generate(
         phase = rng.uniform(0, 2 * np.pi, (events_per_driver, 1, 5))
         period = rng.uniform(20.0, 60.0, (events_per_driver, 1, 5))
         scale = 1.0 + drift * np.sin(2 * np.pi * tt[None, :, None] / period + phase)
-        schedule = torch.tensor(base.as_tensor().numpy()[None, None, :] * scale, dtype=torch.float32)
-        noise = torch.tensor(rng.normal(0.0, process_noise, (events_per_driver, steps)), dtype=torch.float32)
+        schedule = torch.tensor(
+            base.as_tensor().numpy()[None, None, :] * scale, dtype=torch.float32
+        )
+        noise = torch.tensor(
+            rng.normal(0.0, process_noise, (events_per_driver, steps)), dtype=torch.float32
+        )
         ones = torch.ones(events_per_driver, steps)
         batch = Batch(
             spacing=torch.tensor(s0, dtype=torch.float32)[:, None] * ones,
@@ -122,4 +132,3 @@ def generate(
                 )
             )
     return out
-

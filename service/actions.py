@@ -14,8 +14,8 @@ import structlog
 
 from metafollower.artifact import ArtifactError, read_manifest
 from metafollower.events import read_events, write_events
-from service import metrics, store
 from metafollower.personalize import personalize
+from service import metrics, store
 from service.personalize import pack_delta, weights_with_delta
 from service.problems import Problem
 from service.registry import ActiveModel, DriverWeights
@@ -31,7 +31,9 @@ def active_model(state: AppState) -> ActiveModel:
     return model
 
 
-def driver_weights(state: AppState, *, fleet_id: int, driver_id: str) -> tuple[ActiveModel, DriverWeights]:
+def driver_weights(
+    state: AppState, *, fleet_id: int, driver_id: str
+) -> tuple[ActiveModel, DriverWeights]:
     """The weights to serve a driver: cached; on a miss one query for the active delta."""
     model = active_model(state)
     key = (fleet_id, driver_id)
@@ -39,13 +41,17 @@ def driver_weights(state: AppState, *, fleet_id: int, driver_id: str) -> tuple[A
     if cached is not None:
         return model, cached
     with state.db.reading() as s:
-        data = store.active_delta_bytes(s, fleet_id=fleet_id, driver_id=driver_id, version=model.version)
+        data = store.active_delta_bytes(
+            s, fleet_id=fleet_id, driver_id=driver_id, version=model.version
+        )
     weights = DriverWeights(model.version, weights_with_delta(model, data), data is not None)
     state.registry.cache.put(key, weights)
     return model, weights
 
 
-def adapt_driver(state: AppState, *, fleet_id: int, driver_id: str, steps: int | None) -> dict[str, Any]:
+def adapt_driver(
+    state: AppState, *, fleet_id: int, driver_id: str, steps: int | None
+) -> dict[str, Any]:
     """Run the inner loop on the driver's stored events and store the delta (guarded)."""
     model = active_model(state)
     with state.db.reading() as s:
@@ -59,8 +65,13 @@ def adapt_driver(state: AppState, *, fleet_id: int, driver_id: str, steps: int |
     try:
         with metrics.ADAPT_SECONDS.time():
             outcome = personalize(
-                model.model, model.meta_init, events, model.adapt_config,
-                inner_lrs=model.artifact.inner_lrs, current=current, steps=steps,
+                model.model,
+                model.meta_init,
+                events,
+                model.adapt_config,
+                inner_lrs=model.artifact.inner_lrs,
+                current=current,
+                steps=steps,
             )
     except ValueError as e:
         metrics.ADAPT_FAILURES.inc()
@@ -72,11 +83,20 @@ def adapt_driver(state: AppState, *, fleet_id: int, driver_id: str, steps: int |
     with state.db.writing() as s:
         s.add(
             store.Adaptation(
-                driver_pk=driver_pk, artifact_version=model.version, delta=data, delta_sha256=digest,
-                steps=outcome.steps, events_used=outcome.events_used, validation_events=outcome.validation_events,
-                support_loss_before=outcome.support_loss_before, support_loss_after=outcome.support_loss_after,
-                validation_before=outcome.validation_before, validation_after=outcome.validation_after,
-                activated=outcome.activated, reason=outcome.reason, duration_s=outcome.duration_s,
+                driver_pk=driver_pk,
+                artifact_version=model.version,
+                delta=data,
+                delta_sha256=digest,
+                steps=outcome.steps,
+                events_used=outcome.events_used,
+                validation_events=outcome.validation_events,
+                support_loss_before=outcome.support_loss_before,
+                support_loss_after=outcome.support_loss_after,
+                validation_before=outcome.validation_before,
+                validation_after=outcome.validation_after,
+                activated=outcome.activated,
+                reason=outcome.reason,
+                duration_s=outcome.duration_s,
             )
         )
     state.registry.cache.invalidate((fleet_id, driver_id))
@@ -104,7 +124,9 @@ def register_model(state: AppState, *, path: str) -> dict[str, Any]:
     except ArtifactError as e:
         raise Problem(422, f"artifact refused: {e}") from None
     with state.db.writing() as s:
-        row, _ = store.register_artifact(s, manifest=loaded.artifact.manifest, path=str(Path(path).resolve()))
+        row, _ = store.register_artifact(
+            s, manifest=loaded.artifact.manifest, path=str(Path(path).resolve())
+        )
         return model_out(row)
 
 
@@ -196,8 +218,18 @@ def retrain(state: AppState, *, params: dict[str, Any], fleet_id: int | None) ->
         elif not stored:
             raise ValueError("no stored events and no base_events file: nothing to train on")
         out = out_root / f"retrain-{uuid.uuid4().hex[:12]}"
-        cmd = [sys.executable, "-m", "trainer", "train", "--events", str(events_path), "--out", str(out),
-               "--seed", str(params.get("seed", 0))]
+        cmd = [
+            sys.executable,
+            "-m",
+            "trainer",
+            "train",
+            "--events",
+            str(events_path),
+            "--out",
+            str(out),
+            "--seed",
+            str(params.get("seed", 0)),
+        ]
         if params.get("quick"):
             cmd.append("--quick")
         for flag in ("meta_iters", "pretrain_iters"):
@@ -209,8 +241,12 @@ def retrain(state: AppState, *, params: dict[str, Any], fleet_id: int | None) ->
             raise RuntimeError(f"trainer exited with {proc.returncode}: {tail[0]}")
     manifest = read_manifest(out)
     registered = register_model(state, path=str(out))
-    result: dict[str, Any] = {"version": manifest["version"], "path": str(out), "stored_events": stored,
-                              "registered": registered["version"]}
+    result: dict[str, Any] = {
+        "version": manifest["version"],
+        "path": str(out),
+        "stored_events": stored,
+        "registered": registered["version"],
+    }
     if params.get("activate"):
         activate_model(state, version=manifest["version"])
         result["activated"] = True

@@ -7,7 +7,9 @@ from collections.abc import Sequence
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="metafollower-service", description="MetaFollower HTTP service")
+    parser = argparse.ArgumentParser(
+        prog="metafollower-service", description="MetaFollower HTTP service"
+    )
     sub = parser.add_subparsers(dest="command")
     serve = sub.add_parser("serve", help="run the API (the default command)")
     serve.add_argument("--host", default="127.0.0.1")
@@ -25,8 +27,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     import uvicorn
 
-    host, port, workers = (args.host, args.port, args.workers) if args.command == "serve" else ("127.0.0.1", 8000, 1)
-    uvicorn.run("service.main:app", host=host, port=port, workers=workers, log_config=None, access_log=False)
+    host, port, workers = (
+        (args.host, args.port, args.workers) if args.command == "serve" else ("127.0.0.1", 8000, 1)
+    )
+    uvicorn.run(
+        "service.main:app", host=host, port=port, workers=workers, log_config=None, access_log=False
+    )
     return 0
 
 

@@ -11,7 +11,16 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 PACKAGE_DIR = Path(__file__).resolve().parent
 DEFAULT_ARTIFACT = PACKAGE_DIR / "artifacts" / "default"
 # Secrets that are obviously not secret; refused so a copied example never goes live.
-PLACEHOLDER_SECRETS = {"changethis", "changeme", "secret", "password", "key", "apikey", "admin", "test"}
+PLACEHOLDER_SECRETS = {
+    "changethis",
+    "changeme",
+    "secret",
+    "password",
+    "key",
+    "apikey",
+    "admin",
+    "test",
+}
 MIN_KEY_LENGTH = 12
 
 

@@ -11,7 +11,7 @@ from service.state import AppState
 
 
 def get_state(request: Request) -> AppState:
-    return request.app.state.mf  # type: ignore[no-any-return]
+    return request.app.state.mf
 
 
 StateDep = Annotated[AppState, Depends(get_state)]

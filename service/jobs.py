@@ -27,11 +27,20 @@ class JobRunner:
             result = s.execute(
                 update(Job)
                 .where(Job.status.in_(("pending", "running")))
-                .values(status="failed", error="interrupted: the service restarted", finished=utcnow())
+                .values(
+                    status="failed", error="interrupted: the service restarted", finished=utcnow()
+                )
             )
         return int(getattr(result, "rowcount", 0) or 0)
 
-    def submit(self, *, kind: str, fleet_id: int | None, params: dict[str, Any], work: Callable[[], dict[str, Any]]) -> str:
+    def submit(
+        self,
+        *,
+        kind: str,
+        fleet_id: int | None,
+        params: dict[str, Any],
+        work: Callable[[], dict[str, Any]],
+    ) -> str:
         job_id = str(uuid.uuid4())
         with self.db.writing() as s:
             s.add(Job(id=job_id, kind=kind, status="pending", fleet_id=fleet_id, params=params))

@@ -9,8 +9,7 @@ import structlog
 from fastapi import FastAPI
 
 from metafollower import __version__
-from service import logs
-from service import problems
+from service import logs, problems
 from service.api import admin, drivers, health, jobs, models, serving
 from service.config import Settings, get_settings
 from service.middleware import BodyLimit, RequestMetrics
@@ -39,7 +38,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
     )
     problems.install(app)
-    for router in (health.router, models.router, drivers.router, serving.router, jobs.router, admin.router):
+    for router in (
+        health.router,
+        models.router,
+        drivers.router,
+        serving.router,
+        jobs.router,
+        admin.router,
+    ):
         app.include_router(router)
     app.add_middleware(BodyLimit, limit=settings.max_body_bytes)
     app.add_middleware(RequestMetrics)

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from prometheus_client import Counter, Gauge, Histogram
 
-REQUESTS = Counter("metafollower_http_requests_total", "HTTP requests", ["method", "route", "status"])
+REQUESTS = Counter(
+    "metafollower_http_requests_total", "HTTP requests", ["method", "route", "status"]
+)
 LATENCY = Histogram(
     "metafollower_http_request_seconds",
     "HTTP request latency",
@@ -12,7 +14,8 @@ LATENCY = Histogram(
     buckets=(0.0005, 0.001, 0.002, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5, 10, 30),
 )
 ADAPT_SECONDS = Histogram(
-    "metafollower_adaptation_seconds", "Duration of one driver's adaptation",
+    "metafollower_adaptation_seconds",
+    "Duration of one driver's adaptation",
     buckets=(0.05, 0.1, 0.2, 0.5, 1, 2, 5, 10, 30, 60),
 )
 ADAPTATIONS = Counter("metafollower_adaptations_total", "Adaptations run", ["activated"])

@@ -52,8 +52,16 @@ class BodyLimit:
             f'{{"type":"about:blank","title":"Content Too Large","status":413,'
             f'"detail":"request body over {self.limit} bytes"}}'
         ).encode()
-        await send({"type": "http.response.start", "status": 413,
-                    "headers": [(b"content-type", PROBLEM_JSON.encode()), (b"content-length", str(len(body)).encode())]})
+        await send(
+            {
+                "type": "http.response.start",
+                "status": 413,
+                "headers": [
+                    (b"content-type", PROBLEM_JSON.encode()),
+                    (b"content-length", str(len(body)).encode()),
+                ],
+            }
+        )
         await send({"type": "http.response.body", "body": body})
 
 
@@ -86,4 +94,10 @@ class RequestMetrics:
             metrics.REQUESTS.labels(method=method, route=template, status=str(status)).inc()
             metrics.LATENCY.labels(method=method, route=template).observe(elapsed)
             if template not in ("/metrics", "/healthz"):
-                log.info("request", method=method, route=template, status=status, ms=round(elapsed * 1000, 2))
+                log.info(
+                    "request",
+                    method=method,
+                    route=template,
+                    status=status,
+                    ms=round(elapsed * 1000, 2),
+                )

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, ClassVar
 
 from sqlalchemy import (
     JSON,
@@ -43,7 +43,7 @@ class UTCDateTime(TypeDecorator[datetime]):
 
 
 class Base(DeclarativeBase):
-    type_annotation_map = {dict[str, Any]: JSON, datetime: UTCDateTime}
+    type_annotation_map: ClassVar[dict[Any, Any]] = {dict[str, Any]: JSON, datetime: UTCDateTime}
 
 
 class Fleet(Base):
@@ -111,7 +111,9 @@ class Adaptation(Base):
     """A driver's parameter delta (adapted − meta-init) for one artifact version."""
 
     __tablename__ = "adaptations"
-    __table_args__ = (Index("ix_adaptations_lookup", "driver_pk", "artifact_version", "activated", "id"),)
+    __table_args__ = (
+        Index("ix_adaptations_lookup", "driver_pk", "artifact_version", "activated", "id"),
+    )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     driver_pk: Mapped[int] = mapped_column(ForeignKey("drivers.id", ondelete="CASCADE"))
@@ -140,7 +142,9 @@ class Job(Base):
     id: Mapped[str] = mapped_column(String(36), primary_key=True)
     kind: Mapped[str] = mapped_column(String(32))
     status: Mapped[str] = mapped_column(String(16), default="pending")
-    fleet_id: Mapped[int | None] = mapped_column(ForeignKey("fleets.id", ondelete="CASCADE"), nullable=True)
+    fleet_id: Mapped[int | None] = mapped_column(
+        ForeignKey("fleets.id", ondelete="CASCADE"), nullable=True
+    )
     params: Mapped[dict[str, Any]] = mapped_column(default=dict)
     result: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     error: Mapped[str | None] = mapped_column(Text, nullable=True)

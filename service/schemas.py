@@ -17,7 +17,10 @@ Accel = Annotated[float, Field(ge=-30.0, le=30.0, allow_inf_nan=False)]
 Dt = Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False, description="sample interval, s")]
 ID_PATTERN = r"^[^\s/?#]+$"  # printable, no whitespace, usable in a URL path
 ExternalId = Annotated[str, Field(min_length=1, max_length=128, pattern=ID_PATTERN)]
-DriverId = Annotated[str, Path(min_length=1, max_length=128, pattern=ID_PATTERN, description="the fleet's own driver id")]
+DriverId = Annotated[
+    str,
+    Path(min_length=1, max_length=128, pattern=ID_PATTERN, description="the fleet's own driver id"),
+]
 HARD_SAMPLE_CAP = 1_000_000  # the schema's own bound; the configured caps are lower
 
 
@@ -30,7 +33,9 @@ def _equal_lengths(obj: BaseModel, fields: tuple[str, ...]) -> None:
     first = next(iter(lengths.values()))
     for name, n in lengths.items():
         if n != first:
-            raise ValueError(f"{name} has {n} samples, {fields[0]} has {first}: arrays must be of equal length")
+            raise ValueError(
+                f"{name} has {n} samples, {fields[0]} has {first}: arrays must be of equal length"
+            )
 
 
 class History(_Body):
@@ -109,7 +114,9 @@ class DriverOut(BaseModel):
 
 
 class AdaptIn(_Body):
-    steps: int | None = Field(default=None, ge=0, description="inner steps; default: the artifact's K")
+    steps: int | None = Field(
+        default=None, ge=0, description="inner steps; default: the artifact's K"
+    )
     wait: bool = True
 
 
@@ -187,7 +194,9 @@ class RolloutIn(_Body):
     def _one_start(self) -> RolloutIn:
         pair = (self.initial_spacing is not None, self.initial_follower_speed is not None)
         if self.warmup is not None and any(pair):
-            raise ValueError("give either warmup or initial_spacing + initial_follower_speed, not both")
+            raise ValueError(
+                "give either warmup or initial_spacing + initial_follower_speed, not both"
+            )
         if self.warmup is None and not all(pair):
             raise ValueError("give initial_spacing and initial_follower_speed, or a warmup history")
         if self.warmup is not None and self.warmup.dt != self.dt:

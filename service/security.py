@@ -19,8 +19,12 @@ class Fleet:
 class KeyRing:
     """Resolves X-API-Key to a fleet, comparing in constant time against every key."""
 
-    def __init__(self, fleet_keys: dict[str, str], admin_key: str | None, fleet_ids: dict[str, int]):
-        self._keys = [(key.encode(), Fleet(fleet_ids[name], name)) for name, key in fleet_keys.items()]
+    def __init__(
+        self, fleet_keys: dict[str, str], admin_key: str | None, fleet_ids: dict[str, int]
+    ):
+        self._keys = [
+            (key.encode(), Fleet(fleet_ids[name], name)) for name, key in fleet_keys.items()
+        ]
         self._ids = dict(fleet_ids)
         self._admin = admin_key.encode() if admin_key else None
         self.open = not fleet_keys

@@ -27,7 +27,9 @@ def build_state(settings: Settings) -> AppState:
     admin = settings.admin_key.get_secret_value() if settings.admin_key else None
     keys = KeyRing(fleet_keys, admin, fleet_ids)
     if keys.open:
-        log.warning("no METAFOLLOWER_API_KEYS: the service runs open, every caller is fleet 'default'")
+        log.warning(
+            "no METAFOLLOWER_API_KEYS: the service runs open, every caller is fleet 'default'"
+        )
     if admin is None:
         log.info("no METAFOLLOWER_ADMIN_KEY: the admin API is disabled")
     registry = Registry(DriverCache(settings.cache_size, settings.cache_ttl_s))
@@ -49,7 +51,9 @@ def load_model(db: Database, registry: Registry, settings: Settings) -> None:
         registry.load_error = f"configured artifact refused: {e}"
     with db.writing() as s:
         if configured is not None:
-            store.register_artifact(s, manifest=configured.artifact.manifest, path=str(settings.artifact.resolve()))
+            store.register_artifact(
+                s, manifest=configured.artifact.manifest, path=str(settings.artifact.resolve())
+            )
         active = store.active_artifact_row(s)
         if active is None and configured is not None:
             store.mark_active(s, version=configured.version)

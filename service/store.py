@@ -29,7 +29,9 @@ def ensure_fleets(session: Session, names: list[str]) -> dict[str, int]:
 
 
 def get_driver(session: Session, *, fleet_id: int, driver_id: str) -> Driver | None:
-    return session.scalar(select(Driver).where(Driver.fleet_id == fleet_id, Driver.external_id == driver_id))
+    return session.scalar(
+        select(Driver).where(Driver.fleet_id == fleet_id, Driver.external_id == driver_id)
+    )
 
 
 def get_driver_or_404(session: Session, *, fleet_id: int, driver_id: str) -> Driver:
@@ -39,7 +41,9 @@ def get_driver_or_404(session: Session, *, fleet_id: int, driver_id: str) -> Dri
     return driver
 
 
-def upsert_driver(session: Session, *, fleet_id: int, driver_id: str, metadata: dict[str, Any] | None) -> tuple[Driver, bool]:
+def upsert_driver(
+    session: Session, *, fleet_id: int, driver_id: str, metadata: dict[str, Any] | None
+) -> tuple[Driver, bool]:
     driver = get_driver(session, fleet_id=fleet_id, driver_id=driver_id)
     if driver is not None:
         if metadata is not None:
@@ -52,7 +56,10 @@ def upsert_driver(session: Session, *, fleet_id: int, driver_id: str, metadata: 
 
 
 def event_count(session: Session, *, driver_pk: int) -> int:
-    return session.scalar(select(func.count()).select_from(Event).where(Event.driver_pk == driver_pk)) or 0
+    return (
+        session.scalar(select(func.count()).select_from(Event).where(Event.driver_pk == driver_pk))
+        or 0
+    )
 
 
 @dataclass
@@ -67,43 +74,72 @@ class PreparedEvent:
 
 
 def prepare_event(
-    *, event_id: str, dt: float, spacing: list[float], follower_speed: list[float],
-    leader_speed: list[float], follower_accel: list[float] | None,
+    *,
+    event_id: str,
+    dt: float,
+    spacing: list[float],
+    follower_speed: list[float],
+    leader_speed: list[float],
+    follower_accel: list[float] | None,
 ) -> PreparedEvent:
     h = hashlib.sha256(f"{dt!r}|".encode())
     for values in (spacing, follower_speed, leader_speed):
         h.update(np.asarray(values, dtype=np.float64).tobytes())
-    h.update(b"|accel|" + (np.asarray(follower_accel, dtype=np.float64).tobytes() if follower_accel is not None else b"-"))
+    h.update(
+        b"|accel|"
+        + (
+            np.asarray(follower_accel, dtype=np.float64).tobytes()
+            if follower_accel is not None
+            else b"-"
+        )
+    )
     speed = np.asarray(follower_speed, dtype=np.float64)
-    accel = np.asarray(follower_accel, dtype=np.float64) if follower_accel is not None else smoothed_accel(speed, dt)
+    accel = (
+        np.asarray(follower_accel, dtype=np.float64)
+        if follower_accel is not None
+        else smoothed_accel(speed, dt)
+    )
     series = np.stack([np.asarray(spacing), speed, np.asarray(leader_speed), accel]).astype("<f4")
     return PreparedEvent(event_id, dt, series, follower_accel is None, h.hexdigest())
 
 
-def add_events(session: Session, *, driver: Driver, events: list[PreparedEvent]) -> tuple[list[str], int]:
+def add_events(
+    session: Session, *, driver: Driver, events: list[PreparedEvent]
+) -> tuple[list[str], int]:
     """Store the new events; same id + same content is a duplicate, other content a 409."""
     ids = [e.event_id for e in events]
     stored = {
         row.event_id: row.content_sha256
         for row in session.execute(
-            select(Event.event_id, Event.content_sha256).where(Event.driver_pk == driver.id, Event.event_id.in_(ids))
+            select(Event.event_id, Event.content_sha256).where(
+                Event.driver_pk == driver.id, Event.event_id.in_(ids)
+            )
         )
     }
     fresh: dict[str, PreparedEvent] = {}
     duplicates = 0
     for i, ev in enumerate(events):
-        known = stored.get(ev.event_id) or (fresh[ev.event_id].content_sha256 if ev.event_id in fresh else None)
+        known = stored.get(ev.event_id) or (
+            fresh[ev.event_id].content_sha256 if ev.event_id in fresh else None
+        )
         if known is None:
             fresh[ev.event_id] = ev
         elif known == ev.content_sha256:
             duplicates += 1
         else:
-            raise Problem(409, f"events[{i}].event_id: {ev.event_id!r} is already stored with other content")
+            raise Problem(
+                409, f"events[{i}].event_id: {ev.event_id!r} is already stored with other content"
+            )
     for ev in fresh.values():
         session.add(
             Event(
-                driver_pk=driver.id, event_id=ev.event_id, dt=ev.dt, n_samples=ev.series.shape[1],
-                data=ev.series.tobytes(), accel_derived=ev.accel_derived, content_sha256=ev.content_sha256,
+                driver_pk=driver.id,
+                event_id=ev.event_id,
+                dt=ev.dt,
+                n_samples=ev.series.shape[1],
+                data=ev.series.tobytes(),
+                accel_derived=ev.accel_derived,
+                content_sha256=ev.content_sha256,
             )
         )
     session.flush()
@@ -111,7 +147,13 @@ def add_events(session: Session, *, driver: Driver, events: list[PreparedEvent])
 
 
 def list_events(session: Session, *, driver_pk: int, limit: int, offset: int) -> list[Event]:
-    query = select(Event).where(Event.driver_pk == driver_pk).order_by(Event.id).limit(limit).offset(offset)
+    query = (
+        select(Event)
+        .where(Event.driver_pk == driver_pk)
+        .order_by(Event.id)
+        .limit(limit)
+        .offset(offset)
+    )
     return list(session.scalars(query))
 
 
@@ -123,29 +165,45 @@ def load_events(session: Session, *, driver: Driver) -> list[CoreEvent]:
 
 def to_core(row: Event, driver_id: str) -> CoreEvent:
     series = np.frombuffer(row.data, dtype="<f4").reshape(4, row.n_samples).astype(np.float64)
-    return CoreEvent(driver_id, row.event_id, row.dt, series[0], series[1], series[2], series[3],
-                     accel_derived=row.accel_derived)
+    return CoreEvent(
+        driver_id,
+        row.event_id,
+        row.dt,
+        series[0],
+        series[1],
+        series[2],
+        series[3],
+        accel_derived=row.accel_derived,
+    )
 
 
 def active_adaptation(session: Session, *, driver_pk: int, version: str) -> Adaptation | None:
     """The newest activated delta of the driver for this model version."""
     query = (
         select(Adaptation)
-        .where(Adaptation.driver_pk == driver_pk, Adaptation.artifact_version == version, Adaptation.activated.is_(True))
+        .where(
+            Adaptation.driver_pk == driver_pk,
+            Adaptation.artifact_version == version,
+            Adaptation.activated.is_(True),
+        )
         .order_by(Adaptation.id.desc())
         .limit(1)
     )
     return session.scalar(query)
 
 
-def active_delta_bytes(session: Session, *, fleet_id: int, driver_id: str, version: str) -> bytes | None:
+def active_delta_bytes(
+    session: Session, *, fleet_id: int, driver_id: str, version: str
+) -> bytes | None:
     """The serving path's one query: the driver's active delta for `version`, if any."""
     query = (
         select(Adaptation.delta)
         .join(Driver, Driver.id == Adaptation.driver_pk)
         .where(
-            Driver.fleet_id == fleet_id, Driver.external_id == driver_id,
-            Adaptation.artifact_version == version, Adaptation.activated.is_(True),
+            Driver.fleet_id == fleet_id,
+            Driver.external_id == driver_id,
+            Adaptation.artifact_version == version,
+            Adaptation.activated.is_(True),
         )
         .order_by(Adaptation.id.desc())
         .limit(1)
@@ -162,10 +220,14 @@ def artifact_row(session: Session, *, version: str) -> Artifact | None:
 
 
 def active_artifact_row(session: Session) -> Artifact | None:
-    return session.scalar(select(Artifact).where(Artifact.active.is_(True)).order_by(Artifact.id.desc()).limit(1))
+    return session.scalar(
+        select(Artifact).where(Artifact.active.is_(True)).order_by(Artifact.id.desc()).limit(1)
+    )
 
 
-def register_artifact(session: Session, *, manifest: dict[str, Any], path: str) -> tuple[Artifact, bool]:
+def register_artifact(
+    session: Session, *, manifest: dict[str, Any], path: str
+) -> tuple[Artifact, bool]:
     """Insert the artifact (or return the one with that version); 409 on a version clash."""
     row = artifact_row(session, version=manifest["version"])
     if row is not None:
@@ -173,8 +235,13 @@ def register_artifact(session: Session, *, manifest: dict[str, Any], path: str) 
             raise Problem(409, f"version {row.version!r} is registered with other weights")
         row.path = path
         return row, False
-    row = Artifact(version=manifest["version"], path=path, weights_sha256=manifest["weights_sha256"],
-                   manifest=manifest, active=False)
+    row = Artifact(
+        version=manifest["version"],
+        path=path,
+        weights_sha256=manifest["weights_sha256"],
+        manifest=manifest,
+        active=False,
+    )
     session.add(row)
     session.flush()
     return row, True
@@ -185,7 +252,9 @@ def mark_active(session: Session, *, version: str) -> None:
     session.execute(update(Artifact).where(Artifact.version == version).values(active=True))
 
 
-def drivers_with_events(session: Session, *, fleet_id: int | None = None) -> list[tuple[int, str, str]]:
+def drivers_with_events(
+    session: Session, *, fleet_id: int | None = None
+) -> list[tuple[int, str, str]]:
     """(fleet id, fleet name, driver id) of every driver that has stored events."""
     query = (
         select(Driver.fleet_id, Fleet.name, Driver.external_id)

@@ -17,26 +17,38 @@ def check_dt(dt: float, model: ActiveModel, field: str) -> None:
 
 def check_events(events: list[EventIn], model: ActiveModel, settings: Settings) -> None:
     if len(events) > settings.max_events_per_request:
-        raise invalid("events", f"{len(events)} events; at most {settings.max_events_per_request} per request")
+        raise invalid(
+            "events", f"{len(events)} events; at most {settings.max_events_per_request} per request"
+        )
     shortest = model.window + 1
     for i, ev in enumerate(events):
         check_dt(ev.dt, model, f"events[{i}].dt")
         n = len(ev.spacing)
         if n < shortest:
-            raise invalid(f"events[{i}].spacing", f"{n} samples; an event needs at least {shortest} (the model's window + 1)")
+            raise invalid(
+                f"events[{i}].spacing",
+                f"{n} samples; an event needs at least {shortest} (the model's window + 1)",
+            )
         if n > settings.max_event_samples:
-            raise invalid(f"events[{i}].spacing", f"{n} samples; at most {settings.max_event_samples} per event")
+            raise invalid(
+                f"events[{i}].spacing",
+                f"{n} samples; at most {settings.max_event_samples} per event",
+            )
 
 
 def check_history(h: History, model: ActiveModel, settings: Settings, field: str) -> None:
     check_dt(h.dt, model, f"{field}dt")
     if len(h.spacing) > settings.max_event_samples:
-        raise invalid(f"{field}spacing", f"{len(h.spacing)} samples; at most {settings.max_event_samples}")
+        raise invalid(
+            f"{field}spacing", f"{len(h.spacing)} samples; at most {settings.max_event_samples}"
+        )
 
 
 def check_histories(histories: list[History], model: ActiveModel, settings: Settings) -> None:
     if len(histories) > settings.max_histories:
-        raise invalid("histories", f"{len(histories)} histories; at most {settings.max_histories} per request")
+        raise invalid(
+            "histories", f"{len(histories)} histories; at most {settings.max_histories} per request"
+        )
     for i, h in enumerate(histories):
         check_history(h, model, settings, f"histories[{i}].")
 
@@ -44,6 +56,8 @@ def check_histories(histories: list[History], model: ActiveModel, settings: Sett
 def check_rollout(body: RolloutIn, model: ActiveModel, settings: Settings) -> None:
     check_dt(body.dt, model, "dt")
     if len(body.leader_speed) > settings.max_rollout_steps:
-        raise invalid("leader_speed", f"{len(body.leader_speed)} steps; at most {settings.max_rollout_steps}")
+        raise invalid(
+            "leader_speed", f"{len(body.leader_speed)} steps; at most {settings.max_rollout_steps}"
+        )
     if body.warmup is not None:
         check_history(body.warmup, model, settings, "warmup.")

@@ -41,7 +41,9 @@ def synthetic_csv(tmp_path_factory: pytest.TempPathFactory, synthetic_events: li
 
 @pytest.fixture
 def small_model() -> CarFollower:
-    return CarFollower(ModelConfig(hidden=8, feature_mean=(20.0, 12.0, 0.0), feature_std=(10.0, 6.0, 1.0)))
+    return CarFollower(
+        ModelConfig(hidden=8, feature_mean=(20.0, 12.0, 0.0), feature_std=(10.0, 6.0, 1.0))
+    )
 
 
 pytest_plugins = ["service_fixtures"]

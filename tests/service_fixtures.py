@@ -27,16 +27,25 @@ ADMIN_KEY = "admin-0123456789abcdef"
 A = {"X-API-Key": KEY_A}
 B = {"X-API-Key": KEY_B}
 ADMIN = {"X-API-Key": ADMIN_KEY}
-POSTGRES_ADMIN_URL = os.environ.get("METAFOLLOWER_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres")
+POSTGRES_ADMIN_URL = os.environ.get(
+    "METAFOLLOWER_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
+)
 
 
 def tiny_artifact(path: Path, *, seed: int = 0, steps: int = 3) -> Path:
     import torch
 
     torch.manual_seed(seed)
-    model = CarFollower(ModelConfig(hidden=8, feature_mean=(20.0, 12.0, 0.0), feature_std=(10.0, 6.0, 1.0)))
-    save_artifact(path, model, AdaptConfig(steps=steps, lr=3e-3, max_events=16),
-                  training={"data": {"source": "test"}}, metrics={"note": "random init, for tests"})
+    model = CarFollower(
+        ModelConfig(hidden=8, feature_mean=(20.0, 12.0, 0.0), feature_std=(10.0, 6.0, 1.0))
+    )
+    save_artifact(
+        path,
+        model,
+        AdaptConfig(steps=steps, lr=3e-3, max_events=16),
+        training={"data": {"source": "test"}},
+        metrics={"note": "random init, for tests"},
+    )
     return path
 
 
@@ -47,7 +56,9 @@ def artifact_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def _postgres_available() -> str | None:
     try:
-        engine = create_engine(POSTGRES_ADMIN_URL, isolation_level="AUTOCOMMIT", connect_args={"connect_timeout": 2})
+        engine = create_engine(
+            POSTGRES_ADMIN_URL, isolation_level="AUTOCOMMIT", connect_args={"connect_timeout": 2}
+        )
         with engine.connect() as conn:
             conn.execute(text("SELECT 1"))
         engine.dispose()
@@ -96,7 +107,9 @@ def client(db_url: str, artifact_dir: Path, tmp_path: Path) -> Iterator[TestClie
         yield c
 
 
-def event_json(ev: Event, *, with_accel: bool = False, event_id: str | None = None) -> dict[str, Any]:
+def event_json(
+    ev: Event, *, with_accel: bool = False, event_id: str | None = None
+) -> dict[str, Any]:
     body: dict[str, Any] = {
         "event_id": event_id or ev.event_id,
         "dt": ev.dt,

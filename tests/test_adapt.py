@@ -14,7 +14,9 @@ def _driver_batches(events, n: int = 2, per: int = 4) -> list[Batch]:
     return [Batch.from_events(evs[:per]) for evs in drivers]
 
 
-def test_zero_inner_steps_reproduce_the_meta_initialisation(small_model: CarFollower, synthetic_events) -> None:
+def test_zero_inner_steps_reproduce_the_meta_initialisation(
+    small_model: CarFollower, synthetic_events
+) -> None:
     params = dict(small_model.named_parameters())
     support = _driver_batches(synthetic_events, 1)[0]
     fast, losses = adapt(small_model, params, support, AdaptConfig(steps=0))
@@ -50,16 +52,24 @@ def test_batched_drivers_match_one_at_a_time(small_model: CarFollower, synthetic
             torch.testing.assert_close(batched[name][d], alone[name], rtol=REL_TOL, atol=1e-6)
 
 
-def test_meta_gradients_are_finite_for_second_and_first_order(small_model: CarFollower, synthetic_events) -> None:
+def test_meta_gradients_are_finite_for_second_and_first_order(
+    small_model: CarFollower, synthetic_events
+) -> None:
     supports = _driver_batches(synthetic_events, 2, per=3)
-    queries = [Batch.from_events(evs[3:6]) for evs in list(group_by_driver(synthetic_events).values())[:2]]
+    queries = [
+        Batch.from_events(evs[3:6]) for evs in list(group_by_driver(synthetic_events).values())[:2]
+    ]
     support, query = Batch.stack(supports), Batch.stack(queries)
     grads = {}
     for first_order in (False, True):
         small_model.zero_grad()
         fast, _ = adapt(
-            small_model, per_driver(dict(small_model.named_parameters()), 2), support,
-            AdaptConfig(steps=2, lr=1e-3), differentiable=True, first_order=first_order,
+            small_model,
+            per_driver(dict(small_model.named_parameters()), 2),
+            support,
+            AdaptConfig(steps=2, lr=1e-3),
+            differentiable=True,
+            first_order=first_order,
         )
         support_loss(small_model, fast, query).mean().backward()
         grads[first_order] = {n: p.grad.clone() for n, p in small_model.named_parameters()}

@@ -9,7 +9,9 @@ from metafollower.model import CarFollower
 
 
 def _save(tmp_path, model: CarFollower):
-    return save_artifact(tmp_path / "art", model, AdaptConfig(steps=3, lr=2e-3), training={"data": {"hash": "x"}})
+    return save_artifact(
+        tmp_path / "art", model, AdaptConfig(steps=3, lr=2e-3), training={"data": {"hash": "x"}}
+    )
 
 
 def test_artifact_round_trips(tmp_path, small_model: CarFollower) -> None:
@@ -21,7 +23,15 @@ def test_artifact_round_trips(tmp_path, small_model: CarFollower) -> None:
     for name, p in small_model.named_parameters():
         assert torch.equal(dict(art.model.named_parameters())[name], p.detach())
     on_disk = json.loads((tmp_path / "art" / "manifest.json").read_text())
-    for key in ("format_version", "model_config", "normalisation", "idm_bounds", "adaptation", "weights_sha256", "created"):
+    for key in (
+        "format_version",
+        "model_config",
+        "normalisation",
+        "idm_bounds",
+        "adaptation",
+        "weights_sha256",
+        "created",
+    ):
         assert key in on_disk
     assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]  # no staging left
 

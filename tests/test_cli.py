@@ -4,20 +4,52 @@ from metafollower.artifact import load_artifact
 from trainer.cli import main
 from trainer.evaluate import MODEL_NAMES
 
-TINY = ["--pretrain-iters", "3", "--meta-iters", "2", "--scratch-iters", "3", "--finetune-steps", "2", "--hidden", "8"]
+TINY = [
+    "--pretrain-iters",
+    "3",
+    "--meta-iters",
+    "2",
+    "--scratch-iters",
+    "3",
+    "--finetune-steps",
+    "2",
+    "--hidden",
+    "8",
+]
 ROW_KEYS = {
-    "model", "spacing_mse", "spacing_mse_driver_median", "speed_rmse", "collisions",
-    "collision_rate_permille", "query_events", "adapt_seconds_per_driver",
+    "model",
+    "spacing_mse",
+    "spacing_mse_driver_median",
+    "speed_rmse",
+    "collisions",
+    "collision_rate_permille",
+    "query_events",
+    "adapt_seconds_per_driver",
 }
 
 
 def test_evaluate_quick_on_synthetic_gives_all_eight_rows(tmp_path, synthetic_csv, capsys) -> None:
     prefix = tmp_path / "report"
-    assert main(["evaluate", "--events", str(synthetic_csv), "--quick", "--out", str(prefix), "--jobs", "1", *TINY]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--events",
+                str(synthetic_csv),
+                "--quick",
+                "--out",
+                str(prefix),
+                "--jobs",
+                "1",
+                *TINY,
+            ]
+        )
+        == 0
+    )
     report = json.loads((tmp_path / "report.json").read_text())
     assert [r["model"] for r in report["rows"]] == list(MODEL_NAMES)
     for row in report["rows"]:
-        assert ROW_KEYS <= set(row)
+        assert set(row) >= ROW_KEYS
         assert row["spacing_mse"] > 0 and row["query_events"] > 0
     assert report["split"][0]["test_drivers"] and report["seeds"] == [0]
     assert report["wall_seconds"] > 0
@@ -33,8 +65,22 @@ def test_transfer_evaluation_uses_all_drivers_of_each_file(tmp_path, synthetic_e
     write_events([e for e in synthetic_events if e.driver_id in drivers[:4]], a)
     write_events([e for e in synthetic_events if e.driver_id in drivers[4:]], b)
     prefix = tmp_path / "transfer"
-    argv = ["evaluate", "--train-events", str(a), "--test-events", str(b), "--out", str(prefix),
-            "--jobs", "1", "--quick", "--models", "idm", "metafollower", *TINY]
+    argv = [
+        "evaluate",
+        "--train-events",
+        str(a),
+        "--test-events",
+        str(b),
+        "--out",
+        str(prefix),
+        "--jobs",
+        "1",
+        "--quick",
+        "--models",
+        "idm",
+        "metafollower",
+        *TINY,
+    ]
     assert main(argv) == 0
     report = json.loads((tmp_path / "transfer.json").read_text())
     assert report["split"][0]["test_drivers"] == drivers[4:]
@@ -44,7 +90,22 @@ def test_transfer_evaluation_uses_all_drivers_of_each_file(tmp_path, synthetic_e
 
 def test_train_writes_a_loadable_artifact(tmp_path, synthetic_csv) -> None:
     out = tmp_path / "artifact"
-    assert main(["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY, "--inner-steps", "3"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--events",
+                str(synthetic_csv),
+                "--out",
+                str(out),
+                "--quick",
+                *TINY,
+                "--inner-steps",
+                "3",
+            ]
+        )
+        == 0
+    )
     art = load_artifact(out)
     assert art.adapt_config.steps == 3
     assert art.manifest["training"]["data"]["drivers"] == 6

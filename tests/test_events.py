@@ -28,7 +28,9 @@ def test_round_trip(tmp_path, synthetic_events) -> None:
     path = tmp_path / "ev.csv"
     write_events(synthetic_events, path)
     back = read_events(path)
-    assert [(e.driver_id, e.event_id) for e in back] == [(e.driver_id, e.event_id) for e in synthetic_events]
+    assert [(e.driver_id, e.event_id) for e in back] == [
+        (e.driver_id, e.event_id) for e in synthetic_events
+    ]
     np.testing.assert_allclose(back[0].spacing, synthetic_events[0].spacing, rtol=1e-5)
     assert back[0].dt == pytest.approx(0.1)
 
@@ -55,12 +57,32 @@ def test_smoothing_differentiator_tames_noise() -> None:
     ("mutate", "message"),
     [
         (lambda df: df.drop(columns=["spacing"]), "missing column(s) spacing"),
-        (lambda df: df.assign(spacing=df["spacing"].where(df.index != 5, np.inf)), "non-finite spacing at sample 5"),
-        (lambda df: df.assign(t=df["t"].where(df.index != 10, df["t"] + 0.05)), "dt is not constant"),
-        (lambda df: df.assign(spacing=df["spacing"].where(df.index != 3, -1.0)), "spacing must be > 0"),
-        (lambda df: df.assign(follower_speed=df["follower_speed"].where(df.index != 3, 90.0)), "follower_speed 90"),
-        (lambda df: pd.concat([df.iloc[:10], df.iloc[30:40], df.iloc[10:30], df.iloc[40:]]), "not consecutive"),
-        (lambda df: df.astype({"spacing": object}).assign(spacing=df["spacing"].astype(object).where(df.index != 2, "abc")), "is not a number"),
+        (
+            lambda df: df.assign(spacing=df["spacing"].where(df.index != 5, np.inf)),
+            "non-finite spacing at sample 5",
+        ),
+        (
+            lambda df: df.assign(t=df["t"].where(df.index != 10, df["t"] + 0.05)),
+            "dt is not constant",
+        ),
+        (
+            lambda df: df.assign(spacing=df["spacing"].where(df.index != 3, -1.0)),
+            "spacing must be > 0",
+        ),
+        (
+            lambda df: df.assign(follower_speed=df["follower_speed"].where(df.index != 3, 90.0)),
+            "follower_speed 90",
+        ),
+        (
+            lambda df: pd.concat([df.iloc[:10], df.iloc[30:40], df.iloc[10:30], df.iloc[40:]]),
+            "not consecutive",
+        ),
+        (
+            lambda df: df.astype({"spacing": object}).assign(
+                spacing=df["spacing"].astype(object).where(df.index != 2, "abc")
+            ),
+            "is not a number",
+        ),
     ],
 )
 def test_bad_files_name_the_file_event_and_problem(tmp_path, mutate, message) -> None:

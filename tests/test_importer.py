@@ -1,8 +1,16 @@
-import numpy as np
+import itertools
 
+import numpy as np
 from conftest import SHARED_DATA, requires_shared_data
+
 from metafollower.events import read_events, write_events
-from trainer.importers.openacc import ImportConfig, ImportReport, check_windows, import_file, read_header
+from trainer.importers.openacc import (
+    ImportConfig,
+    ImportReport,
+    check_windows,
+    import_file,
+    read_header,
+)
 
 pytestmark = requires_shared_data()
 
@@ -31,7 +39,9 @@ def test_one_real_file_gives_clean_windows(tmp_path) -> None:
     assert {e.driver_id for e in raw if ".ivs2." in e.event_id} == {"TESLA_MODEL3@human"}
     for ev in events:
         assert len(ev) == 150
-        assert (ev.spacing > config.min_spacing).all() and ev.spacing.max() <= config.car_following_ceiling
+        assert (
+            ev.spacing > config.min_spacing
+        ).all() and ev.spacing.max() <= config.car_following_ceiling
         assert np.abs(np.diff(ev.spacing)).max() <= config.max_jump
         assert np.abs(ev.follower_accel).max() < 8.0  # smoothed, not raw differences
     # windows of one follower are chronological and do not overlap
@@ -39,7 +49,7 @@ def test_one_real_file_gives_clean_windows(tmp_path) -> None:
     for ev in events:
         by_driver.setdefault(ev.driver_id, []).append(ev.t0)
     for starts in by_driver.values():
-        assert all(b - a >= 15.0 - 1e-6 for a, b in zip(starts, starts[1:], strict=False))
+        assert all(b - a >= 15.0 - 1e-6 for a, b in itertools.pairwise(starts))
     # written in the canonical schema, readable back as-is
     out = tmp_path / "events.csv"
     write_events(events, out)

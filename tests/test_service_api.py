@@ -12,10 +12,16 @@ from service_fixtures import ADMIN, A, B, driver_events, event_json, history_jso
 PROBLEM = "application/problem+json"
 
 
-def _create(client: TestClient, driver: str = "alice", headers=A, n: int = 8, seed: int = 11) -> list:
+def _create(
+    client: TestClient, driver: str = "alice", headers=A, n: int = 8, seed: int = 11
+) -> list:
     assert client.put(f"/v1/drivers/{driver}", headers=headers).status_code in (200, 201)
     events = driver_events(n, seed=seed)
-    r = client.post(f"/v1/drivers/{driver}/events", headers=headers, json={"events": [event_json(e) for e in events]})
+    r = client.post(
+        f"/v1/drivers/{driver}/events",
+        headers=headers,
+        json={"events": [event_json(e) for e in events]},
+    )
     assert r.status_code == 201, r.text
     return events
 
@@ -53,7 +59,11 @@ def test_driver_lifecycle(client: TestClient) -> None:
     r = client.put("/v1/drivers/alice", headers=A)
     assert r.status_code == 200 and r.json()["metadata"] == {"vehicle": "van-7"}  # no body keeps it
     got = client.get("/v1/drivers/alice", headers=A).json()
-    assert got["event_count"] == 0 and got["adaptation"] is None and got["created"].endswith(("Z", "+00:00"))
+    assert (
+        got["event_count"] == 0
+        and got["adaptation"] is None
+        and got["created"].endswith(("Z", "+00:00"))
+    )
     assert client.delete("/v1/drivers/alice", headers=A).status_code == 204
     assert client.get("/v1/drivers/alice", headers=A).status_code == 404
     assert client.delete("/v1/drivers/alice", headers=A).status_code == 404
@@ -73,8 +83,14 @@ def test_fleets_never_meet(client: TestClient) -> None:
 
 def test_events_are_idempotent_and_conflicts_store_nothing(client: TestClient) -> None:
     events = _create(client)
-    again = client.post("/v1/drivers/alice/events", headers=A, json={"events": [event_json(e) for e in events[:3]]})
-    assert again.status_code == 201 and again.json()["accepted"] == 0 and again.json()["duplicates"] == 3
+    again = client.post(
+        "/v1/drivers/alice/events", headers=A, json={"events": [event_json(e) for e in events[:3]]}
+    )
+    assert (
+        again.status_code == 201
+        and again.json()["accepted"] == 0
+        and again.json()["duplicates"] == 3
+    )
     changed = event_json(events[0])
     changed["spacing"][5] += 1.0
     new = event_json(driver_events(1, seed=99)[0], event_id="brand-new")
@@ -97,11 +113,20 @@ def test_events_for_unknown_driver_are_404(client: TestClient) -> None:
         (lambda e: e["follower_speed"].__setitem__(3, 95.0), "events[1].follower_speed[3]"),
         (lambda e: e["leader_speed"].pop(), "events[1]"),
         (lambda e: e.__setitem__("dt", 0.2), "events[1].dt"),
-        (lambda e: e.update(spacing=e["spacing"][:5], follower_speed=e["follower_speed"][:5], leader_speed=e["leader_speed"][:5]), "events[1].spacing"),
+        (
+            lambda e: e.update(
+                spacing=e["spacing"][:5],
+                follower_speed=e["follower_speed"][:5],
+                leader_speed=e["leader_speed"][:5],
+            ),
+            "events[1].spacing",
+        ),
         (lambda e: e.__setitem__("unexpected", 1), "events[1].unexpected"),
     ],
 )
-def test_bad_events_are_422_naming_the_field_and_nothing_is_stored(client: TestClient, mutate, where) -> None:
+def test_bad_events_are_422_naming_the_field_and_nothing_is_stored(
+    client: TestClient, mutate, where
+) -> None:
     client.put("/v1/drivers/alice", headers=A)
     good, bad = (event_json(e) for e in driver_events(2))
     mutate(bad)
@@ -115,14 +140,24 @@ def test_non_finite_numbers_are_refused(client: TestClient) -> None:
     client.put("/v1/drivers/alice", headers=A)
     ev = event_json(driver_events(1)[0])
     text = __import__("json").dumps({"events": [ev]}).replace(str(ev["spacing"][2]), "NaN", 1)
-    r = client.post("/v1/drivers/alice/events", headers={**A, "content-type": "application/json"}, content=text)
+    r = client.post(
+        "/v1/drivers/alice/events", headers={**A, "content-type": "application/json"}, content=text
+    )
     assert r.status_code == 422 and "events[0].spacing[2]" in r.json()["detail"]
 
 
 def test_adapt_then_predict_personalised(client: TestClient) -> None:
     events = _create(client)
-    before = client.post("/v1/drivers/alice/predict", headers=A, json=history_json(events[0])).json()
-    assert before["personalized"] is False and set(before["idm_params"]) == {"v0", "T", "s0", "a", "b"}
+    before = client.post(
+        "/v1/drivers/alice/predict", headers=A, json=history_json(events[0])
+    ).json()
+    assert before["personalized"] is False and set(before["idm_params"]) == {
+        "v0",
+        "T",
+        "s0",
+        "a",
+        "b",
+    }
     r = client.post("/v1/drivers/alice/adapt", headers=A, json={"wait": True})
     assert r.status_code == 200, r.text
     result = r.json()
@@ -153,31 +188,46 @@ def test_adapt_needs_events_and_a_sane_step_count(client: TestClient) -> None:
     client.put("/v1/drivers/empty", headers=A)
     r = client.post("/v1/drivers/empty/adapt", headers=A)
     assert r.status_code == 409 and "no stored events" in r.json()["detail"]
-    assert client.post("/v1/drivers/empty/adapt", headers=A, json={"steps": 10_000}).status_code == 422
+    assert (
+        client.post("/v1/drivers/empty/adapt", headers=A, json={"steps": 10_000}).status_code == 422
+    )
     assert client.post("/v1/drivers/ghost/adapt", headers=A).status_code == 404
 
 
 def test_unknown_driver_gets_the_population_model(client: TestClient) -> None:
     ev = driver_events(1)[0]
-    r = client.post("/v1/drivers/never-seen/predict", headers=A, json=history_json(ev, 4))  # shorter than window
+    r = client.post(
+        "/v1/drivers/never-seen/predict", headers=A, json=history_json(ev, 4)
+    )  # shorter than window
     assert r.status_code == 200 and r.json()["personalized"] is False
     assert np.isfinite(r.json()["acceleration"])
 
 
 def test_batch_predict_matches_single_predictions(client: TestClient) -> None:
     events = driver_events(3)
-    histories = [history_json(events[0], 10), history_json(events[1], 4), history_json(events[2], 30)]
-    batch = client.post("/v1/drivers/bob/predict/batch", headers=A, json={"histories": histories}).json()["predictions"]
+    histories = [
+        history_json(events[0], 10),
+        history_json(events[1], 4),
+        history_json(events[2], 30),
+    ]
+    batch = client.post(
+        "/v1/drivers/bob/predict/batch", headers=A, json={"histories": histories}
+    ).json()["predictions"]
     for h, p in zip(histories, batch, strict=True):
         single = client.post("/v1/drivers/bob/predict", headers=A, json=h).json()
         assert single["acceleration"] == pytest.approx(p["acceleration"], abs=1e-6)
-    assert client.post("/v1/drivers/bob/predict/batch", headers=A, json={"histories": []}).status_code == 422
+    assert (
+        client.post("/v1/drivers/bob/predict/batch", headers=A, json={"histories": []}).status_code
+        == 422
+    )
 
 
 def test_predict_validation(client: TestClient) -> None:
     ev = driver_events(1)[0]
     h = history_json(ev)
-    assert client.post("/v1/drivers/bob/predict", headers=A, json={**h, "dt": 0.05}).status_code == 422
+    assert (
+        client.post("/v1/drivers/bob/predict", headers=A, json={**h, "dt": 0.05}).status_code == 422
+    )
     bad = {**h, "leader_speed": h["leader_speed"][:-1]}
     r = client.post("/v1/drivers/bob/predict", headers=A, json=bad)
     assert r.status_code == 422 and "equal length" in r.json()["detail"]
@@ -186,33 +236,57 @@ def test_predict_validation(client: TestClient) -> None:
 def test_rollout_from_initial_state_and_from_warmup(client: TestClient) -> None:
     ev = driver_events(1)[0]
     leader = ev.leader_speed[10:].tolist()
-    body = {"dt": 0.1, "leader_speed": leader, "initial_spacing": float(ev.spacing[10]), "initial_follower_speed": float(ev.follower_speed[10])}
+    body = {
+        "dt": 0.1,
+        "leader_speed": leader,
+        "initial_spacing": float(ev.spacing[10]),
+        "initial_follower_speed": float(ev.follower_speed[10]),
+    }
     r = client.post("/v1/drivers/bob/rollout", headers=A, json=body).json()
     assert len(r["spacing"]) == len(leader) == len(r["idm_params"]["T"]) == len(r["follower_accel"])
     assert r["spacing"][0] == pytest.approx(ev.spacing[10], abs=1e-4) and r["personalized"] is False
     warm = {"dt": 0.1, "leader_speed": leader, "warmup": history_json(ev, 11)}
     w = client.post("/v1/drivers/bob/rollout", headers=A, json=warm).json()
-    assert w["spacing"][0] == pytest.approx(ev.spacing[10], abs=1e-4) and len(w["spacing"]) == len(leader)
+    assert w["spacing"][0] == pytest.approx(ev.spacing[10], abs=1e-4) and len(w["spacing"]) == len(
+        leader
+    )
     both = {**warm, "initial_spacing": 10.0, "initial_follower_speed": 5.0}
     assert client.post("/v1/drivers/bob/rollout", headers=A, json=both).status_code == 422
-    assert client.post("/v1/drivers/bob/rollout", headers=A, json={"dt": 0.1, "leader_speed": leader}).status_code == 422
+    assert (
+        client.post(
+            "/v1/drivers/bob/rollout", headers=A, json={"dt": 0.1, "leader_speed": leader}
+        ).status_code
+        == 422
+    )
 
 
 def test_rollout_reports_a_collision(client: TestClient) -> None:
     leader = [20.0] * 5 + [0.0] * 95  # the leader stops dead (a replayed crash)
-    body = {"dt": 0.1, "leader_speed": leader, "initial_spacing": 2.0, "initial_follower_speed": 20.0}
+    body = {
+        "dt": 0.1,
+        "leader_speed": leader,
+        "initial_spacing": 2.0,
+        "initial_follower_speed": 20.0,
+    }
     r = client.post("/v1/drivers/bob/rollout", headers=A, json=body).json()
     assert r["collision"] is True and 0 < r["collision_step"] < 100
     assert r["spacing"][r["collision_step"]] == 0.0
 
 
 def test_body_size_cap(db_url, artifact_dir, tmp_path) -> None:
-    from service.main import create_app
     from service_fixtures import make_settings
 
-    with TestClient(create_app(make_settings(db_url, artifact_dir, tmp_path, max_body_bytes=1000))) as c:
+    from service.main import create_app
+
+    with TestClient(
+        create_app(make_settings(db_url, artifact_dir, tmp_path, max_body_bytes=1000))
+    ) as c:
         c.put("/v1/drivers/alice", headers=A)
-        r = c.post("/v1/drivers/alice/events", headers=A, json={"events": [event_json(driver_events(1)[0])]})
+        r = c.post(
+            "/v1/drivers/alice/events",
+            headers=A,
+            json={"events": [event_json(driver_events(1)[0])]},
+        )
         assert r.status_code == 413 and r.headers["content-type"] == PROBLEM
         assert c.get("/v1/drivers/alice", headers=A).json()["event_count"] == 0
 
@@ -240,7 +314,9 @@ def test_admin_switches_models_and_old_deltas_stop_serving(client: TestClient, t
     assert adapt["model_version"] != version
 
 
-def test_broken_artifacts_are_refused_and_the_old_one_keeps_serving(client: TestClient, tmp_path) -> None:
+def test_broken_artifacts_are_refused_and_the_old_one_keeps_serving(
+    client: TestClient, tmp_path
+) -> None:
     active = client.get("/v1/models/active", headers=A).json()["version"]
     broken = tiny_artifact(tmp_path / "broken", seed=7)
     registered = client.post("/v1/admin/models", headers=ADMIN, json={"path": str(broken)}).json()

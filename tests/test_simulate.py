@@ -30,7 +30,11 @@ class Coasting:
 def test_idm_follower_settles_at_equilibrium_gap() -> None:
     v = 15.0
     ev = _event(np.full(1200, v), s0=40.0, v0=10.0)  # 120 s behind a constant-speed leader
-    result = rollout(FixedLaw("idm", P.as_tensor().double()), Batch.from_events([ev], dtype=torch.float64), warmup=1)
+    result = rollout(
+        FixedLaw("idm", P.as_tensor().double()),
+        Batch.from_events([ev], dtype=torch.float64),
+        warmup=1,
+    )
     assert float(result.spacing[0, -1]) == pytest.approx(equilibrium_gap(v, P), abs=0.05)
     assert float(result.follower_speed[0, -1]) == pytest.approx(v, abs=1e-3)
     assert not bool(result.collided[0])
@@ -95,6 +99,10 @@ def test_padded_events_score_only_their_own_samples() -> None:
     long = _event(np.full(60, 12.0), s0=25.0, v0=12.0)
     short = _event(np.full(30, 12.0), s0=25.0, v0=12.0)
     law = FixedLaw("idm", P.as_tensor())
-    both = spacing_mse(rollout(law, Batch.from_events([long, short]), warmup=5), Batch.from_events([long, short]))
-    alone = spacing_mse(rollout(law, Batch.from_events([short]), warmup=5), Batch.from_events([short]))
+    both = spacing_mse(
+        rollout(law, Batch.from_events([long, short]), warmup=5), Batch.from_events([long, short])
+    )
+    alone = spacing_mse(
+        rollout(law, Batch.from_events([short]), warmup=5), Batch.from_events([short])
+    )
     assert float(both[1]) == pytest.approx(float(alone[0]), rel=1e-5)

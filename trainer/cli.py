@@ -37,7 +37,9 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--inner-steps", type=int, help="K, inner SGD steps (also used by the service)")
     g.add_argument("--inner-lr", type=float, help="α, inner SGD rate")
     g.add_argument("--scope", choices=["all", "head"], help="tensors the inner loop adapts")
-    g.add_argument("--learned-lr", action="store_true", default=None, help="Meta-SGD per-weight inner rates")
+    g.add_argument(
+        "--learned-lr", action="store_true", default=None, help="Meta-SGD per-weight inner rates"
+    )
     g.add_argument("--first-order", action="store_true", default=None, help="first-order MAML")
     g.add_argument("--scratch-iters", type=int, help="Adam steps of the no-pre-train LSTM")
     g.add_argument("--finetune-steps", type=int, help="Adam steps of the fine-tune baselines")
@@ -52,7 +54,10 @@ def _train_config(args: argparse.Namespace, base):
     adapt_over = {
         k: v
         for k, v in {
-            "steps": args.inner_steps, "lr": args.inner_lr, "scope": args.scope, "learned_lr": args.learned_lr,
+            "steps": args.inner_steps,
+            "lr": args.inner_lr,
+            "scope": args.scope,
+            "learned_lr": args.learned_lr,
         }.items()
         if v is not None
     }
@@ -102,13 +107,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--metrics", help="an evaluate PREFIX.json whose rows go into the manifest")
     _add_train_options(p)
 
-    p = sub.add_parser("evaluate", help="the eight-model comparison (writes PREFIX.json, PREFIX.md)")
+    p = sub.add_parser(
+        "evaluate", help="the eight-model comparison (writes PREFIX.json, PREFIX.md)"
+    )
     p.add_argument("--events", help="one file: vehicle-held-out k-fold")
     p.add_argument("--train-events", help="transfer: every driver of this file is meta-train")
     p.add_argument("--test-events", help="transfer: every driver of this file is meta-test")
     p.add_argument("--folds", type=int, default=5)
     p.add_argument("--out", required=True, help="report prefix (PREFIX.json, PREFIX.md)")
-    p.add_argument("--seed", type=int, nargs="+", default=[0], dest="seeds", help="one or more seeds")
+    p.add_argument(
+        "--seed", type=int, nargs="+", default=[0], dest="seeds", help="one or more seeds"
+    )
     p.add_argument("--jobs", type=int, default=2, help="worker processes (2)")
     p.add_argument("--quick", action="store_true", help="one fixed split, few iterations (~5 min)")
     p.add_argument("--models", nargs="+", help="subset of the eight rows")
@@ -198,7 +207,9 @@ def cmd_train(args: argparse.Namespace) -> None:
     train_tasks, val_tasks = split_validation(
         make_tasks(group_by_driver(events)), share=tc.validation_share, seed=args.seed
     )
-    hist = meta_train(model, train_tasks, tc, seed=args.seed, progress=True, rates=rates, validation=val_tasks)
+    hist = meta_train(
+        model, train_tasks, tc, seed=args.seed, progress=True, rates=rates, validation=val_tasks
+    )
     inner_lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
     final = float(np.mean(hist["query_loss"][-5:])) if hist["query_loss"] else None
     print(f"meta-trained: adapted query spacing MSE {final} m² (last 5 outer steps)")
@@ -214,15 +225,27 @@ def cmd_train(args: argparse.Namespace) -> None:
         "seconds": time.perf_counter() - started,
         "command": "python -m trainer " + shlex.join(sys.argv[1:]),
     }
-    metrics: dict[str, Any] = {"pooled_idm_spacing_mse": idm.loss, "meta_train_query_spacing_mse": final}
+    metrics: dict[str, Any] = {
+        "pooled_idm_spacing_mse": idm.loss,
+        "meta_train_query_spacing_mse": final,
+    }
     if metrics_rows is not None:
         metrics["evaluation"] = {"report": args.metrics, "rows": metrics_rows}
-    manifest = save_artifact(args.out, model, tc.adapt, training=training, metrics=metrics, inner_lrs=inner_lrs)
+    manifest = save_artifact(
+        args.out, model, tc.adapt, training=training, metrics=metrics, inner_lrs=inner_lrs
+    )
     print(f"wrote {args.out} ({manifest['version']}) in {training['seconds']:.0f} s")
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
-    from trainer.evaluate import MODEL_NAMES, QUICK, EvalConfig, Split, run_evaluation, vehicle_folds
+    from trainer.evaluate import (
+        MODEL_NAMES,
+        QUICK,
+        EvalConfig,
+        Split,
+        run_evaluation,
+        vehicle_folds,
+    )
     from trainer.report import machine, write_report
 
     base = QUICK if args.quick else EvalConfig()
@@ -233,7 +256,9 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     models = args.models or list(MODEL_NAMES)
     unknown = sorted(set(models) - set(MODEL_NAMES))
     if unknown:
-        raise EventsError(f"unknown model(s) {', '.join(unknown)}; choose from {', '.join(MODEL_NAMES)}")
+        raise EventsError(
+            f"unknown model(s) {', '.join(unknown)}; choose from {', '.join(MODEL_NAMES)}"
+        )
     min_len = tc.history + 1
     if args.events and not (args.train_events or args.test_events):
         events = _load(args.events, min_len)
@@ -241,15 +266,21 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         if args.quick:
             splits = splits[:1]
         kind = (
-            f"vehicle-held-out {len(splits)}-fold (of {args.folds})" if not args.quick
+            f"vehicle-held-out {len(splits)}-fold (of {args.folds})"
+            if not args.quick
             else f"one fixed vehicle-held-out split (fold 0 of {args.folds})"
         )
         data = {"source": args.events, "hash": events_hash(events), **summarize(events)}
     elif args.train_events and args.test_events and not args.events:
         train, test = _load(args.train_events, min_len), _load(args.test_events, min_len)
         if train[0].dt != test[0].dt:
-            raise EventsError(f"{args.test_events}: dt {test[0].dt} differs from {args.train_events}'s {train[0].dt}")
-        splits = [Split(0, group_by_driver(train), group_by_driver(test), ["(all of the test file)"])]
+            raise EventsError(
+                f"{args.test_events}: dt {test[0].dt} differs from "
+                f"{args.train_events}'s {train[0].dt}"
+            )
+        splits = [
+            Split(0, group_by_driver(train), group_by_driver(test), ["(all of the test file)"])
+        ]
         kind = f"transfer: meta-train {args.train_events}, meta-test {args.test_events}"
         data = {
             "source": f"{args.train_events} → {args.test_events}",

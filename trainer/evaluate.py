@@ -21,10 +21,10 @@ from torch.func import functional_call
 from tqdm.auto import tqdm
 
 from metafollower.adapt import InnerRates
-from metafollower.personalize import personalize
 from metafollower.events import Event
 from metafollower.idm import IDMParams
-from metafollower.model import CarFollower
+from metafollower.model import CarFollower, ModelKind
+from metafollower.personalize import personalize
 from metafollower.simulate import Batch, Rollout, rollout, spacing_mse, speed_mse
 from trainer.calibrate import DEConfig, calibrate
 from trainer.training import (
@@ -73,11 +73,17 @@ class EvalConfig:
     driver_de: DEConfig = field(default_factory=lambda: DEConfig(maxiter=60, max_events=64))
 
     def to_dict(self) -> dict[str, Any]:
-        return {"train": self.train.to_dict(), "pooled_de": asdict(self.pooled_de), "driver_de": asdict(self.driver_de)}
+        return {
+            "train": self.train.to_dict(),
+            "pooled_de": asdict(self.pooled_de),
+            "driver_de": asdict(self.driver_de),
+        }
 
 
 QUICK = EvalConfig(
-    train=TrainConfig(pretrain_iters=60, meta_iters=8, eval_every=4, scratch_iters=30, finetune_steps=10),
+    train=TrainConfig(
+        pretrain_iters=60, meta_iters=8, eval_every=4, scratch_iters=30, finetune_steps=10
+    ),
     pooled_de=DEConfig(maxiter=25, max_events=150),
     driver_de=DEConfig(maxiter=20, max_events=32),
 )
@@ -129,7 +135,10 @@ class DriverResult:
     adapt_seconds: float
 
 
-def _score(result: Rollout, query: Batch) -> tuple[list[float], list[float], list[bool]]:
+Scores = tuple[list[float], list[float], list[bool]]
+
+
+def _score(result: Rollout, query: Batch) -> Scores:
     return (
         spacing_mse(result, query).tolist(),
         speed_mse(result, query).tolist(),
@@ -142,7 +151,9 @@ def _net_score(model: CarFollower, params: dict[str, torch.Tensor], query: Batch
         return _score(functional_call(model, params, (query,)), query)
 
 
-def run_job(split: Split, family: str, config: EvalConfig, seed: int, progress: bool = False) -> dict[str, Any]:
+def run_job(
+    split: Split, family: str, config: EvalConfig, seed: int, progress: bool = False
+) -> dict[str, Any]:
     """Train and score one family of models on one split; returns per-driver results."""
     torch.manual_seed(seed)
     tc = config.train
@@ -156,9 +167,12 @@ def run_job(split: Split, family: str, config: EvalConfig, seed: int, progress: 
     results: dict[str, list[DriverResult]] = {}
     info: dict[str, Any] = {}
 
-    def record(name: str, driver: str, scores, seconds: float) -> None:
+    def record(name: str, driver: str, scores: Scores, seconds: float) -> None:
         ids = [e.event_id for e in split_support_query(split.test[driver])[1]]
-        results.setdefault(name, []).append(DriverResult(driver, ids, *scores, seconds))
+        spacing, speed, collided = scores
+        results.setdefault(name, []).append(
+            DriverResult(driver, ids, spacing, speed, collided, seconds)
+        )
 
     started = time.perf_counter()
     if family in ("classical", "lstm_idm"):
@@ -168,44 +182,90 @@ def run_job(split: Split, family: str, config: EvalConfig, seed: int, progress: 
         ghr_pooled = calibrate("ghr", pool, warmup=warmup, seed=seed, config=config.pooled_de)
         info["ghr_params"] = ghr_pooled.params
         for driver, (support, query) in test.items():
-            record("ghr", driver, _score(rollout(ghr_pooled.law(), query, warmup=warmup), query), 0.0)
-            record("idm", driver, _score(rollout(idm_pooled.law(), query, warmup=warmup), query), 0.0)
+            record(
+                "ghr", driver, _score(rollout(ghr_pooled.law(), query, warmup=warmup), query), 0.0
+            )
+            record(
+                "idm", driver, _score(rollout(idm_pooled.law(), query, warmup=warmup), query), 0.0
+            )
             t0 = time.perf_counter()
-            own = calibrate("idm", _latest(support, config.driver_de.max_events), warmup=warmup,
-                            seed=seed, config=config.driver_de)
+            own = calibrate(
+                "idm",
+                _latest(support, config.driver_de.max_events),
+                warmup=warmup,
+                seed=seed,
+                config=config.driver_de,
+            )
             seconds = time.perf_counter() - t0
-            record("idm_per_driver", driver, _score(rollout(own.law(), query, warmup=warmup), query), seconds)
+            record(
+                "idm_per_driver",
+                driver,
+                _score(rollout(own.law(), query, warmup=warmup), query),
+                seconds,
+            )
             t0 = time.perf_counter()
             scratch = build_model("lstm", train_events, tc, init_idm=None, seed=seed)
-            pretrain(scratch, _latest(support, tc.adapt.max_events), tc, seed=seed,
-                     iters=tc.scratch_iters, lr=tc.scratch_lr)
+            pretrain(
+                scratch,
+                _latest(support, tc.adapt.max_events),
+                tc,
+                seed=seed,
+                iters=tc.scratch_iters,
+                lr=tc.scratch_lr,
+            )
             seconds = time.perf_counter() - t0
-            record("lstm_scratch", driver, _net_score(scratch, dict(scratch.named_parameters()), query), seconds)
+            record(
+                "lstm_scratch",
+                driver,
+                _net_score(scratch, dict(scratch.named_parameters()), query),
+                seconds,
+            )
     else:
-        kind = "lstm" if family == "lstm" else "lstm_idm"
+        kind: ModelKind = "lstm" if family == "lstm" else "lstm_idm"
         init = IDMParams(**info["idm_params"]) if kind == "lstm_idm" else None
         model = build_model(kind, train_events, tc, init_idm=init, seed=seed)
         t0 = time.perf_counter()
-        pre_losses = pretrain(model, pool, tc, seed=seed, progress=progress, label=f"pre-train {kind}")
+        pre_losses = pretrain(
+            model, pool, tc, seed=seed, progress=progress, label=f"pre-train {kind}"
+        )
         info["pretrain_seconds"] = time.perf_counter() - t0
         info["pretrain_final_loss"] = float(np.mean(pre_losses[-20:])) if pre_losses else None
         pretrained = {n: p.detach().clone() for n, p in model.named_parameters()}
         finetuned_name, maml_name = FAMILIES[family]
         for driver, (support, query) in test.items():
             t0 = time.perf_counter()
-            fast = finetune(model, pretrained, _latest(support, tc.adapt.max_events),
-                            steps=tc.finetune_steps, lr=tc.finetune_lr)
+            fast = finetune(
+                model,
+                pretrained,
+                _latest(support, tc.adapt.max_events),
+                steps=tc.finetune_steps,
+                lr=tc.finetune_lr,
+            )
             record(finetuned_name, driver, _net_score(model, fast, query), time.perf_counter() - t0)
         t0 = time.perf_counter()
         rates = InnerRates(model, tc.adapt) if tc.adapt.learned_lr else None
-        train_tasks, val_tasks = split_validation(make_tasks(split.train), share=tc.validation_share, seed=seed)
-        history = meta_train(model, train_tasks, tc, seed=seed, progress=progress,
-                             label=f"MAML {kind}", rates=rates, validation=val_tasks)
+        train_tasks, val_tasks = split_validation(
+            make_tasks(split.train), share=tc.validation_share, seed=seed
+        )
+        history = meta_train(
+            model,
+            train_tasks,
+            tc,
+            seed=seed,
+            progress=progress,
+            label=f"MAML {kind}",
+            rates=rates,
+            validation=val_tasks,
+        )
         info["meta_validation"] = history["validation"]
         info["meta_best_iteration"] = history.get("best_iteration")
         inner_lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
         info["meta_seconds"] = time.perf_counter() - t0
-        info["meta_query_loss_first_last"] = [history["query_loss"][0], float(np.mean(history["query_loss"][-5:]))] if history["query_loss"] else None
+        info["meta_query_loss_first_last"] = (
+            [history["query_loss"][0], float(np.mean(history["query_loss"][-5:]))]
+            if history["query_loss"]
+            else None
+        )
         meta_init = {n: p.detach().clone() for n, p in model.named_parameters()}
         activated = 0
         for driver, (_, query) in test.items():
@@ -244,7 +304,12 @@ def _worker(fold: int, family: str, config: EvalConfig, seed: int) -> dict[str, 
 
 
 def run_jobs(
-    splits: list[Split], config: EvalConfig, seeds: Sequence[int], *, jobs: int, families: Sequence[str]
+    splits: list[Split],
+    config: EvalConfig,
+    seeds: Sequence[int],
+    *,
+    jobs: int,
+    families: Sequence[str],
 ) -> list[dict[str, Any]]:
     work = [(s.fold, f, seed) for seed in seeds for s in splits for f in families]
     # Longest first keeps both cores busy until the end.
@@ -256,7 +321,10 @@ def run_jobs(
             outputs.append(run_job(by_fold[fold], family, config, seed, progress=True))
         return outputs
     with ProcessPoolExecutor(
-        max_workers=jobs, mp_context=get_context("spawn"), initializer=_init_worker, initargs=(splits,)
+        max_workers=jobs,
+        mp_context=get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(splits,),
     ) as pool:
         futures = [pool.submit(_worker, fold, family, config, seed) for fold, family, seed in work]
         for fut in tqdm(as_completed(futures), total=len(futures), desc="evaluate", unit="job"):
@@ -267,7 +335,9 @@ def run_jobs(
 # -- aggregation -----------------------------------------------------------------------
 
 
-def aggregate(outputs: list[dict[str, Any]], models: Sequence[str]) -> tuple[list[dict], list[dict], dict]:
+def aggregate(
+    outputs: list[dict[str, Any]], models: Sequence[str]
+) -> tuple[list[dict], list[dict], dict]:
     """Rows per model (pooled over folds and seeds), per-(seed, fold) rows, per-driver means."""
     by_model: dict[str, list[tuple[int, int, dict]]] = {m: [] for m in models}
     for out in outputs:
@@ -290,14 +360,18 @@ def aggregate(outputs: list[dict[str, Any]], models: Sequence[str]) -> tuple[lis
             fold_rows.append({"seed": seed, "fold": fold, **row})
             fold_values.append(row["spacing_mse"])
         rows[-1]["spacing_mse_fold_mean"] = float(np.mean(fold_values))
-        rows[-1]["spacing_mse_fold_std"] = float(np.std(fold_values, ddof=1)) if len(fold_values) > 1 else 0.0
+        rows[-1]["spacing_mse_fold_std"] = (
+            float(np.std(fold_values, ddof=1)) if len(fold_values) > 1 else 0.0
+        )
         driver_means: dict[str, list[float]] = {}
         for _, _, r in records:
             driver_means.setdefault(r["driver_id"], []).append(float(np.mean(r["spacing_mse"])))
         per_driver[name] = {d: float(np.mean(v)) for d, v in sorted(driver_means.items())}
     idm = next((r for r in rows if r["model"] == "idm"), None)
     for r in rows:
-        r["vs_idm"] = r["spacing_mse"] / idm["spacing_mse"] if idm and idm["spacing_mse"] > 0 else None
+        r["vs_idm"] = (
+            r["spacing_mse"] / idm["spacing_mse"] if idm and idm["spacing_mse"] > 0 else None
+        )
     return rows, fold_rows, per_driver
 
 
@@ -348,7 +422,8 @@ def run_evaluation(
         ],
         "seeds": list(seeds),
         "jobs": [
-            {"seed": o["seed"], "fold": o["fold"], "family": o["family"], **o["info"]} for o in outputs
+            {"seed": o["seed"], "fold": o["fold"], "family": o["family"], **o["info"]}
+            for o in outputs
         ],
         "config": config.to_dict(),
         "wall_seconds": time.perf_counter() - started,

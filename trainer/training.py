@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -69,7 +68,9 @@ def split_support_query(events: Sequence[Event]) -> tuple[list[Event], list[Even
     return list(events[:n_support]), list(events[n_support:])
 
 
-def feature_stats(events: Sequence[Event]) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+def feature_stats(
+    events: Sequence[Event],
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """Mean and std of (spacing, follower speed, Δv) over all samples."""
     s = np.concatenate([e.spacing for e in events])
     v = np.concatenate([e.follower_speed for e in events])
@@ -80,12 +81,21 @@ def feature_stats(events: Sequence[Event]) -> tuple[tuple[float, float, float], 
 
 
 def build_model(
-    kind: ModelKind, events: Sequence[Event], config: TrainConfig, *, init_idm: IDMParams | None, seed: int
+    kind: ModelKind,
+    events: Sequence[Event],
+    config: TrainConfig,
+    *,
+    init_idm: IDMParams | None,
+    seed: int,
 ) -> CarFollower:
     mean, std = feature_stats(events)
     cfg = ModelConfig(
-        kind=kind, hidden=config.hidden, history=config.history, dt=events[0].dt,
-        feature_mean=mean, feature_std=std,
+        kind=kind,
+        hidden=config.hidden,
+        history=config.history,
+        dt=events[0].dt,
+        feature_mean=mean,
+        feature_std=std,
     )
     torch.manual_seed(seed)
     return CarFollower(cfg, init_idm=init_idm)
@@ -124,7 +134,9 @@ def pretrain(
     return losses
 
 
-def _clip_and_step(weights: list[torch.Tensor], opt: torch.optim.Optimizer, clip: float) -> float:
+def _clip_and_step(
+    weights: Sequence[torch.Tensor], opt: torch.optim.Optimizer, clip: float
+) -> float:
     for p in weights:
         if p.grad is not None:
             torch.nan_to_num_(p.grad, nan=0.0, posinf=0.0, neginf=0.0)
@@ -157,7 +169,12 @@ def meta_train(
     if rates is not None:  # log-rates move on their own scale
         groups.append({"params": list(rates.parameters()), "lr": config.rate_lr})
     opt = torch.optim.Adam(groups)
-    history: dict[str, Any] = {"query_loss": [], "support_before": [], "grad_norm": [], "validation": []}
+    history: dict[str, Any] = {
+        "query_loss": [],
+        "support_before": [],
+        "grad_norm": [],
+        "validation": [],
+    }
     best: tuple[float, int, dict[str, torch.Tensor]] | None = None
     D = min(config.meta_batch, len(tasks))
     for it in tqdm(range(config.meta_iters + 1), desc=label, disable=not progress, leave=False):
@@ -170,15 +187,28 @@ def meta_train(
             break
         chosen = rng.choice(len(tasks), size=D, replace=False)
         support = Batch.stack(
-            [tasks[i].support.index(_sample(rng, tasks[i].support.shape[0], config.support_events)) for i in chosen]
+            [
+                tasks[i].support.index(
+                    _sample(rng, tasks[i].support.shape[0], config.support_events)
+                )
+                for i in chosen
+            ]
         )
         query = Batch.stack(
-            [tasks[i].query.index(_sample(rng, tasks[i].query.shape[0], config.query_events)) for i in chosen]
+            [
+                tasks[i].query.index(_sample(rng, tasks[i].query.shape[0], config.query_events))
+                for i in chosen
+            ]
         )
         params = per_driver(dict(model.named_parameters()), D)
         fast, before = adapt(
-            model, params, support, config.adapt, differentiable=True,
-            first_order=config.first_order, inner_lrs=rates() if rates is not None else None,
+            model,
+            params,
+            support,
+            config.adapt,
+            differentiable=True,
+            first_order=config.first_order,
+            inner_lrs=rates() if rates is not None else None,
         )
         loss = support_loss(model, fast, query).mean()
         opt.zero_grad()
@@ -192,13 +222,17 @@ def meta_train(
     return history
 
 
-def validation_loss(model: CarFollower, tasks: Sequence[Task], config: TrainConfig, rates: InnerRates | None) -> float:
+def validation_loss(
+    model: CarFollower, tasks: Sequence[Task], config: TrainConfig, rates: InnerRates | None
+) -> float:
     """Mean over drivers of the query spacing MSE after the inner loop on their support."""
     params = {n: p.detach() for n, p in model.named_parameters()}
     lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
     scores = []
     for task in tasks:
-        support = task.support.index(slice(max(0, task.support.shape[0] - config.adapt.max_events), None))
+        support = task.support.index(
+            slice(max(0, task.support.shape[0] - config.adapt.max_events), None)
+        )
         fast, _ = adapt(model, params, support, config.adapt, inner_lrs=lrs)
         with torch.no_grad():
             scores.append(float(support_loss(model, fast, task.query)))
@@ -221,12 +255,16 @@ def _restore(model: CarFollower, rates: InnerRates | None, state: dict[str, torc
                 p.copy_(state[f"rate.{n}"])
 
 
-def split_validation(tasks: Sequence[Task], *, share: float, seed: int) -> tuple[list[Task], list[Task]]:
+def split_validation(
+    tasks: Sequence[Task], *, share: float, seed: int
+) -> tuple[list[Task], list[Task]]:
     """Hold out a share of the meta-train drivers (at least 2, if 6 or more) for model selection."""
     n_val = max(2, round(len(tasks) * share)) if len(tasks) >= 6 and share > 0 else 0
     order = np.random.default_rng(seed + 7919).permutation(len(tasks))
     held = set(order[:n_val].tolist())
-    return [t for i, t in enumerate(tasks) if i not in held], [t for i, t in enumerate(tasks) if i in held]
+    return [t for i, t in enumerate(tasks) if i not in held], [
+        t for i, t in enumerate(tasks) if i in held
+    ]
 
 
 def make_tasks(drivers: dict[str, list[Event]]) -> list[Task]:

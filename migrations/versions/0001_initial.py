@@ -28,7 +28,9 @@ def upgrade() -> None:
     op.create_table(
         "drivers",
         sa.Column("id", sa.Integer, primary_key=True),
-        sa.Column("fleet_id", sa.Integer, sa.ForeignKey("fleets.id", ondelete="CASCADE"), nullable=False),
+        sa.Column(
+            "fleet_id", sa.Integer, sa.ForeignKey("fleets.id", ondelete="CASCADE"), nullable=False
+        ),
         sa.Column("external_id", sa.String(128), nullable=False),
         sa.Column("meta", sa.JSON, nullable=False),
         sa.Column("created", TZ, nullable=False),
@@ -38,7 +40,9 @@ def upgrade() -> None:
     op.create_table(
         "events",
         sa.Column("id", sa.Integer, primary_key=True),
-        sa.Column("driver_pk", sa.Integer, sa.ForeignKey("drivers.id", ondelete="CASCADE"), nullable=False),
+        sa.Column(
+            "driver_pk", sa.Integer, sa.ForeignKey("drivers.id", ondelete="CASCADE"), nullable=False
+        ),
         sa.Column("event_id", sa.String(128), nullable=False),
         sa.Column("dt", sa.Float, nullable=False),
         sa.Column("n_samples", sa.Integer, nullable=False),
@@ -62,7 +66,9 @@ def upgrade() -> None:
     op.create_table(
         "adaptations",
         sa.Column("id", sa.Integer, primary_key=True),
-        sa.Column("driver_pk", sa.Integer, sa.ForeignKey("drivers.id", ondelete="CASCADE"), nullable=False),
+        sa.Column(
+            "driver_pk", sa.Integer, sa.ForeignKey("drivers.id", ondelete="CASCADE"), nullable=False
+        ),
         sa.Column("artifact_version", sa.String(128), nullable=False),
         sa.Column("delta", sa.LargeBinary, nullable=False),
         sa.Column("delta_sha256", sa.String(64), nullable=False),
@@ -86,7 +92,9 @@ def upgrade() -> None:
         sa.Column("id", sa.String(36), primary_key=True),
         sa.Column("kind", sa.String(32), nullable=False),
         sa.Column("status", sa.String(16), nullable=False),
-        sa.Column("fleet_id", sa.Integer, sa.ForeignKey("fleets.id", ondelete="CASCADE"), nullable=True),
+        sa.Column(
+            "fleet_id", sa.Integer, sa.ForeignKey("fleets.id", ondelete="CASCADE"), nullable=True
+        ),
         sa.Column("params", sa.JSON, nullable=False),
         sa.Column("result", sa.JSON, nullable=True),
         sa.Column("error", sa.Text, nullable=True),

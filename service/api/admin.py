@@ -11,7 +11,15 @@ from service import actions
 from service.api.jobs import job_out
 from service.deps import AdminDep, StateDep
 from service.models import Job
-from service.schemas import ActivateIn, ActivationOut, JobAccepted, JobOut, ModelOut, RegisterModelIn, RetrainIn
+from service.schemas import (
+    ActivateIn,
+    ActivationOut,
+    JobAccepted,
+    JobOut,
+    ModelOut,
+    RegisterModelIn,
+    RetrainIn,
+)
 
 router = APIRouter(prefix="/v1/admin", tags=["admin"])
 
@@ -26,13 +34,19 @@ def register(body: RegisterModelIn, state: StateDep, _admin: AdminDep, response:
 
 
 @router.post("/models/{version}/activate", response_model=ActivationOut)
-def activate(version: str, state: StateDep, _admin: AdminDep, body: ActivateIn | None = None) -> ActivationOut:
+def activate(
+    version: str, state: StateDep, _admin: AdminDep, body: ActivateIn | None = None
+) -> ActivationOut:
     """Serve this version from now on; deltas of other versions stop being used."""
     active = actions.activate_model(state, version=version)
     job = None
     if body is not None and body.readapt:
-        job_id = state.jobs.submit(kind="readapt", fleet_id=None, params={"model_version": version},
-                                   work=lambda: actions.readapt_all(state))
+        job_id = state.jobs.submit(
+            kind="readapt",
+            fleet_id=None,
+            params={"model_version": version},
+            work=lambda: actions.readapt_all(state),
+        )
         job = JobAccepted(job_id=job_id, status="pending")
     return ActivationOut(active=ModelOut(**active), readapt_job=job)
 
@@ -40,7 +54,9 @@ def activate(version: str, state: StateDep, _admin: AdminDep, body: ActivateIn |
 @router.post("/readapt", response_model=JobAccepted, status_code=202)
 def readapt(state: StateDep, _admin: AdminDep) -> JobAccepted:
     """Re-adapt every driver with stored events for the active model."""
-    job_id = state.jobs.submit(kind="readapt", fleet_id=None, params={}, work=lambda: actions.readapt_all(state))
+    job_id = state.jobs.submit(
+        kind="readapt", fleet_id=None, params={}, work=lambda: actions.readapt_all(state)
+    )
     return JobAccepted(job_id=job_id, status="pending")
 
 
@@ -55,17 +71,25 @@ def retrain(body: RetrainIn, state: StateDep, _admin: AdminDep, response: Respon
         if fleet_id is None:
             raise Problem(404, f"fleet {body.fleet!r} not found")
     params = body.model_dump()
-    job_id = state.jobs.submit(kind="retrain", fleet_id=None, params=params,
-                               work=lambda: actions.retrain(state, params=params, fleet_id=fleet_id))
+    job_id = state.jobs.submit(
+        kind="retrain",
+        fleet_id=None,
+        params=params,
+        work=lambda: actions.retrain(state, params=params, fleet_id=fleet_id),
+    )
     response.headers["Location"] = f"/v1/admin/jobs/{job_id}"
     return JobAccepted(job_id=job_id, status="pending")
 
 
 @router.get("/jobs", response_model=list[JobOut])
-def list_jobs(state: StateDep, _admin: AdminDep, limit: Annotated[int, Query(ge=1, le=1000)] = 100) -> list[JobOut]:
+def list_jobs(
+    state: StateDep, _admin: AdminDep, limit: Annotated[int, Query(ge=1, le=1000)] = 100
+) -> list[JobOut]:
     """The newest jobs of every fleet."""
     with state.db.reading() as s:
-        return [job_out(j) for j in s.scalars(select(Job).order_by(Job.created.desc()).limit(limit))]
+        return [
+            job_out(j) for j in s.scalars(select(Job).order_by(Job.created.desc()).limit(limit))
+        ]
 
 
 @router.get("/jobs/{job_id}", response_model=JobOut)

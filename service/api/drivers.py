@@ -13,13 +13,13 @@ from service.schemas import (
     AdaptationOut,
     AdaptIn,
     AdaptResult,
+    DriverId,
     DriverIn,
     DriverOut,
     EventList,
     EventsAccepted,
     EventsIn,
     EventSummary,
-    DriverId,
     JobAccepted,
 )
 from service.validation import check_events
@@ -34,21 +34,43 @@ def _driver_out(state: StateDep, s, driver: store.Driver) -> DriverOut:
         driver_id=driver.external_id,
         metadata=driver.meta,
         event_count=store.event_count(s, driver_pk=driver.id),
-        adaptation=AdaptationOut(model_version=row.artifact_version, **_adaptation_fields(row)) if row else None,
+        adaptation=AdaptationOut(model_version=row.artifact_version, **_adaptation_fields(row))
+        if row
+        else None,
         created=driver.created,
     )
 
 
 def _adaptation_fields(row: store.Adaptation) -> dict:
-    names = ("steps", "events_used", "validation_events", "support_loss_before", "support_loss_after",
-             "validation_before", "validation_after", "activated", "reason", "duration_s", "created")
+    names = (
+        "steps",
+        "events_used",
+        "validation_events",
+        "support_loss_before",
+        "support_loss_after",
+        "validation_before",
+        "validation_after",
+        "activated",
+        "reason",
+        "duration_s",
+        "created",
+    )
     return {n: getattr(row, n) for n in names}
 
 
-@router.put("/{driver_id}", response_model=DriverOut, status_code=200,
-            responses={201: {"model": DriverOut, "description": "created"}})
-def put_driver(driver_id: DriverId, state: StateDep, fleet: FleetDep, response: Response,
-               body: DriverIn | None = None) -> DriverOut:
+@router.put(
+    "/{driver_id}",
+    response_model=DriverOut,
+    status_code=200,
+    responses={201: {"model": DriverOut, "description": "created"}},
+)
+def put_driver(
+    driver_id: DriverId,
+    state: StateDep,
+    fleet: FleetDep,
+    response: Response,
+    body: DriverIn | None = None,
+) -> DriverOut:
     """Create the driver (201) or update its metadata (200)."""
     with state.db.writing() as s:
         driver, created = store.upsert_driver(
@@ -62,7 +84,9 @@ def put_driver(driver_id: DriverId, state: StateDep, fleet: FleetDep, response: 
 @router.get("/{driver_id}", response_model=DriverOut)
 def get_driver(driver_id: DriverId, state: StateDep, fleet: FleetDep) -> DriverOut:
     with state.db.reading() as s:
-        return _driver_out(state, s, store.get_driver_or_404(s, fleet_id=fleet.id, driver_id=driver_id))
+        return _driver_out(
+            state, s, store.get_driver_or_404(s, fleet_id=fleet.id, driver_id=driver_id)
+        )
 
 
 @router.delete("/{driver_id}", status_code=204)
@@ -75,13 +99,21 @@ def delete_driver(driver_id: DriverId, state: StateDep, fleet: FleetDep) -> Resp
 
 
 @router.post("/{driver_id}/events", response_model=EventsAccepted, status_code=201)
-def post_events(driver_id: DriverId, body: EventsIn, state: StateDep, fleet: FleetDep) -> EventsAccepted:
+def post_events(
+    driver_id: DriverId, body: EventsIn, state: StateDep, fleet: FleetDep
+) -> EventsAccepted:
     """Store events (all or none); an event_id seen before with the same content is a duplicate."""
     model = actions.active_model(state)
     check_events(body.events, model, state.settings)
     prepared = [
-        store.prepare_event(event_id=e.event_id, dt=e.dt, spacing=e.spacing, follower_speed=e.follower_speed,
-                            leader_speed=e.leader_speed, follower_accel=e.follower_accel)
+        store.prepare_event(
+            event_id=e.event_id,
+            dt=e.dt,
+            spacing=e.spacing,
+            follower_speed=e.follower_speed,
+            leader_speed=e.leader_speed,
+            follower_accel=e.follower_accel,
+        )
         for e in body.events
     ]
     from sqlalchemy.exc import IntegrityError
@@ -96,9 +128,13 @@ def post_events(driver_id: DriverId, body: EventsIn, state: StateDep, fleet: Fle
 
 
 @router.get("/{driver_id}/events", response_model=EventList)
-def get_events(driver_id: DriverId, state: StateDep, fleet: FleetDep,
-               limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
-               offset: Annotated[int, Query(ge=0)] = 0) -> EventList:
+def get_events(
+    driver_id: DriverId,
+    state: StateDep,
+    fleet: FleetDep,
+    limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
+    offset: Annotated[int, Query(ge=0)] = 0,
+) -> EventList:
     """The driver's events in arrival order (ids, lengths, time stored)."""
     with state.db.reading() as s:
         driver = store.get_driver_or_404(s, fleet_id=fleet.id, driver_id=driver_id)
@@ -106,15 +142,31 @@ def get_events(driver_id: DriverId, state: StateDep, fleet: FleetDep,
         return EventList(
             driver_id=driver_id,
             total=store.event_count(s, driver_pk=driver.id),
-            events=[EventSummary(event_id=r.event_id, samples=r.n_samples, dt=r.dt,
-                                 accel_derived=r.accel_derived, created=r.created) for r in rows],
+            events=[
+                EventSummary(
+                    event_id=r.event_id,
+                    samples=r.n_samples,
+                    dt=r.dt,
+                    accel_derived=r.accel_derived,
+                    created=r.created,
+                )
+                for r in rows
+            ],
         )
 
 
-@router.post("/{driver_id}/adapt", response_model=AdaptResult | JobAccepted,
-             responses={202: {"model": JobAccepted, "description": "queued (wait=false)"}})
-def adapt(driver_id: DriverId, state: StateDep, fleet: FleetDep, response: Response,
-          body: AdaptIn | None = None) -> AdaptResult | JobAccepted:
+@router.post(
+    "/{driver_id}/adapt",
+    response_model=AdaptResult | JobAccepted,
+    responses={202: {"model": JobAccepted, "description": "queued (wait=false)"}},
+)
+def adapt(
+    driver_id: DriverId,
+    state: StateDep,
+    fleet: FleetDep,
+    response: Response,
+    body: AdaptIn | None = None,
+) -> AdaptResult | JobAccepted:
     """Personalise: the artifact's inner loop on the stored events, activated only if it helps."""
     body = body or AdaptIn()
     if body.steps is not None and body.steps > state.settings.max_adapt_steps:
@@ -122,10 +174,16 @@ def adapt(driver_id: DriverId, state: StateDep, fleet: FleetDep, response: Respo
     with state.db.reading() as s:
         store.get_driver_or_404(s, fleet_id=fleet.id, driver_id=driver_id)
     if body.wait:
-        return AdaptResult(**actions.adapt_driver(state, fleet_id=fleet.id, driver_id=driver_id, steps=body.steps))
+        return AdaptResult(
+            **actions.adapt_driver(state, fleet_id=fleet.id, driver_id=driver_id, steps=body.steps)
+        )
     job_id = state.jobs.submit(
-        kind="adapt", fleet_id=fleet.id, params={"driver_id": driver_id, "steps": body.steps},
-        work=lambda: actions.adapt_driver(state, fleet_id=fleet.id, driver_id=driver_id, steps=body.steps),
+        kind="adapt",
+        fleet_id=fleet.id,
+        params={"driver_id": driver_id, "steps": body.steps},
+        work=lambda: actions.adapt_driver(
+            state, fleet_id=fleet.id, driver_id=driver_id, steps=body.steps
+        ),
     )
     response.status_code = status.HTTP_202_ACCEPTED
     response.headers["Location"] = f"/v1/jobs/{job_id}"

@@ -31,7 +31,12 @@ def readyz(state: StateDep) -> JSONResponse:
     if model is None:
         problems.append(f"model: {state.registry.load_error or 'none loaded'}")
     if problems:
-        body = {"type": "about:blank", "title": "Service Unavailable", "status": 503, "detail": "; ".join(problems)}
+        body = {
+            "type": "about:blank",
+            "title": "Service Unavailable",
+            "status": 503,
+            "detail": "; ".join(problems),
+        }
         return JSONResponse(body, status_code=503, media_type=PROBLEM_JSON)
     assert model is not None
     return JSONResponse({"status": "ready", "model_version": model.version})

@@ -13,9 +13,17 @@ router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
 
 def job_out(job: store.Job) -> JobOut:
-    return JobOut(job_id=job.id, kind=job.kind, status=job.status, created=job.created,  # type: ignore[arg-type]
-                  started=job.started, finished=job.finished, params=job.params, result=job.result,
-                  error=job.error)
+    return JobOut(
+        job_id=job.id,
+        kind=job.kind,
+        status=job.status,  # type: ignore[arg-type]  # a JobStatus by construction
+        created=job.created,
+        started=job.started,
+        finished=job.finished,
+        params=job.params,
+        result=job.result,
+        error=job.error,
+    )
 
 
 @router.get("/{job_id}", response_model=JobOut)

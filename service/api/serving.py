@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
 import numpy as np
 from fastapi import APIRouter
 
@@ -27,7 +25,9 @@ from service.validation import check_histories, check_rollout
 router = APIRouter(prefix="/v1/drivers", tags=["serving"])
 
 
-def _predict(state: StateDep, fleet_id: int, driver_id: str, histories: list[History]) -> list[PredictOut]:
+def _predict(
+    state: StateDep, fleet_id: int, driver_id: str, histories: list[History]
+) -> list[PredictOut]:
     model, weights = actions.driver_weights(state, fleet_id=fleet_id, driver_id=driver_id)
     check_histories(histories, model, state.settings)
     accel, idm = inference.predict(
@@ -39,7 +39,9 @@ def _predict(state: StateDep, fleet_id: int, driver_id: str, histories: list[His
     return [
         PredictOut(
             acceleration=float(accel[i]),
-            idm_params=IDMParamsOut(**dict(zip(IDM_FIELDS, map(float, idm[i]), strict=True))) if idm is not None else None,
+            idm_params=IDMParamsOut(**dict(zip(IDM_FIELDS, map(float, idm[i]), strict=True)))
+            if idm is not None
+            else None,
             personalized=weights.personalized,
             model_version=model.version,
         )
@@ -54,7 +56,9 @@ def predict(driver_id: DriverId, body: History, state: StateDep, fleet: FleetDep
 
 
 @router.post("/{driver_id}/predict/batch", response_model=BatchPredictOut)
-def predict_batch(driver_id: DriverId, body: BatchPredictIn, state: StateDep, fleet: FleetDep) -> BatchPredictOut:
+def predict_batch(
+    driver_id: DriverId, body: BatchPredictIn, state: StateDep, fleet: FleetDep
+) -> BatchPredictOut:
     """Several histories of one driver at once."""
     return BatchPredictOut(predictions=_predict(state, fleet.id, driver_id, body.histories))
 
@@ -72,7 +76,9 @@ def rollout(driver_id: DriverId, body: RolloutIn, state: StateDep, fleet: FleetD
         dt=model.dt,
         initial_spacing=body.initial_spacing,
         initial_speed=body.initial_follower_speed,
-        warmup=inference.History(warmup.spacing, warmup.follower_speed, warmup.leader_speed) if warmup else None,
+        warmup=inference.History(warmup.spacing, warmup.follower_speed, warmup.leader_speed)
+        if warmup
+        else None,
     )
     n = len(body.leader_speed)
     params = result.params[0, start : start + n].numpy() if result.params is not None else None
@@ -81,7 +87,9 @@ def rollout(driver_id: DriverId, body: RolloutIn, state: StateDep, fleet: FleetD
         spacing=_floats(result.spacing[0, start : start + n].numpy()),
         follower_speed=_floats(result.follower_speed[0, start : start + n].numpy()),
         follower_accel=_floats(result.follower_accel[0, start : start + n].numpy()),
-        idm_params=IDMSeriesOut(**{k: _floats(params[:, j]) for j, k in enumerate(IDM_FIELDS)}) if params is not None else None,
+        idm_params=IDMSeriesOut(**{k: _floats(params[:, j]) for j, k in enumerate(IDM_FIELDS)})
+        if params is not None
+        else None,
         collision=bool(result.collided[0]),
         collision_step=step - start if step >= 0 else None,
         personalized=weights.personalized,

@@ -65,7 +65,9 @@ class ImportReport:
             out.append(f"  {driver_id:<28} {len(evs):>4} events")
         for reason, n in self.dropped.most_common():
             out.append(f"samples dropped, {reason}: {n:,}")
-        out.append(f"of the dropped samples, interpolated back across holes ≤ 2 samples: {self.filled:,}")
+        out.append(
+            f"of the dropped samples, interpolated back across holes ≤ 2 samples: {self.filled:,}"
+        )
         out.append(f"runs split at a spacing jump > 1 m between samples: {self.jumps:,}")
         for reason, n in self.windows_dropped.most_common():
             out.append(f"windows dropped, {reason}: {n:,}")
@@ -78,7 +80,7 @@ def read_header(path: Path) -> tuple[FileHeader, int]:
     """Parse the five header rows; returns the header and the number of rows before the data."""
     opener = gzip.open if path.suffix == ".gz" else open
     try:
-        with opener(path, "rt") as f:  # type: ignore[operator]
+        with opener(path, "rt") as f:
             rows = [next(f).strip().split(",") for _ in range(5)]
     except (OSError, StopIteration, UnicodeDecodeError, EOFError) as e:
         raise EventsError(f"{path}: cannot read the OpenACC header ({type(e).__name__})") from None
@@ -101,7 +103,9 @@ def _runs(valid: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2], edges[1::2], strict=True))
 
 
-def _fill_short_holes(x: np.ndarray, valid: np.ndarray, max_fill: int) -> tuple[np.ndarray, np.ndarray, int]:
+def _fill_short_holes(
+    x: np.ndarray, valid: np.ndarray, max_fill: int
+) -> tuple[np.ndarray, np.ndarray, int]:
     """Interpolate holes of ≤ max_fill samples between valid samples; longer ones stay holes."""
     x, valid = x.copy(), valid.copy()
     filled = 0
@@ -154,7 +158,7 @@ def import_file(
     report.files += 1
     time = pd.to_numeric(df["Time"], errors="coerce").to_numpy()
     step_ok = np.r_[True, np.abs(np.diff(time) - DT) < 1e-3]  # False where a time gap starts
-    n_win = int(round(config.window_s / DT))
+    n_win = round(config.window_s / DT)
     events: list[Event] = []
     for k in _pairs(list(df.columns)):
         if k >= len(header.vehicles):
@@ -230,17 +234,25 @@ def check_windows(events: list[Event], config: ImportConfig, report: ImportRepor
         rate = np.gradient(ev.spacing, ev.dt) - (ev.leader_speed - ev.follower_speed)
         rate_rms = float(np.sqrt(np.mean(rate**2)))
         if ev.spacing.max() > config.car_following_ceiling:
-            report.windows_dropped[f"not car-following (spacing > {config.car_following_ceiling:g} m)"] += 1
+            report.windows_dropped[
+                f"not car-following (spacing > {config.car_following_ceiling:g} m)"
+            ] += 1
         elif rate_rms > config.max_rate_rms:
-            report.windows_dropped[f"spacing rate vs relative speed RMS > {config.max_rate_rms:g} m/s"] += 1
+            report.windows_dropped[
+                f"spacing rate vs relative speed RMS > {config.max_rate_rms:g} m/s"
+            ] += 1
         elif mse > config.max_replay_mse:
-            report.windows_dropped[f"observed accel replay misses spacing (MSE > {config.max_replay_mse:g} m²)"] += 1
+            report.windows_dropped[
+                f"observed accel replay misses spacing (MSE > {config.max_replay_mse:g} m²)"
+            ] += 1
         else:
             kept.append(ev)
     return kept
 
 
-def import_openacc(root: str | Path, config: ImportConfig = ImportConfig()) -> tuple[list[Event], ImportReport]:
+def import_openacc(
+    root: str | Path, config: ImportConfig = ImportConfig()
+) -> tuple[list[Event], ImportReport]:
     """All raw files under `root` → canonical events, chronological per driver."""
     root = Path(root)
     if not root.is_dir():

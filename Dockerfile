@@ -1,0 +1,30 @@
+# MetaFollower service: CPU-only PyTorch, SQLite by default, the bundled artifact inside.
+FROM python:3.11-slim
+
+ENV PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1 \
+    PIP_NO_CACHE_DIR=1 \
+    METAFOLLOWER_DATABASE_URL=sqlite:////data/metafollower.db \
+    METAFOLLOWER_ARTIFACT_DIR=/data/artifacts
+
+WORKDIR /app
+# CPU wheel index: the default PyPI torch wheel is a multi-GB CUDA build.
+RUN pip install --index-url https://download.pytorch.org/whl/cpu "torch==2.13.0"
+COPY pyproject.toml README.md alembic.ini ./
+COPY metafollower ./metafollower
+COPY trainer ./trainer
+COPY service ./service
+COPY migrations ./migrations
+RUN pip install -e ".[postgres]"
+
+RUN useradd --system --uid 10001 --home-dir /app metafollower \
+    && mkdir -p /data \
+    && chown metafollower /data
+USER metafollower
+VOLUME ["/data"]
+EXPOSE 8000
+
+HEALTHCHECK --interval=30s --timeout=3s --start-period=20s --retries=3 \
+    CMD python -c "import urllib.request, sys; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=2).status == 200 else 1)"
+
+CMD ["uvicorn", "service.main:app", "--host", "0.0.0.0", "--port", "8000", "--workers", "1"]
