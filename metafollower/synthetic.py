@@ -79,13 +79,18 @@ def generate(
     process_noise: float = 0.15,
     spacing_noise: float = 0.05,
     speed_noise: float = 0.03,
+    driver: IDMParams | None = None,
 ) -> list[Event]:
-    """Events of `drivers` synthetic drivers, each driver's events in chronological order."""
+    """Events of `drivers` synthetic drivers, each driver's events in chronological order.
+
+    `driver` fixes every driver's base IDM parameters instead of drawing them.
+    """
     rng = np.random.default_rng(seed)
     steps = round(seconds / dt)
     out: list[Event] = []
     for d in range(drivers):
-        base = sample_driver(rng)
+        drawn = sample_driver(rng)
+        base = driver or drawn
         vl = np.stack([leader_profile(rng, steps, dt) for _ in range(events_per_driver)])
         v_f0 = np.clip(vl[:, 0] + rng.normal(0.0, 1.0, events_per_driver), 0.0, None)
         s0 = np.array([equilibrium_gap(float(v), base) for v in v_f0])
