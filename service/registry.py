@@ -13,6 +13,7 @@ import torch
 from metafollower.adapt import AdaptConfig, Params
 from metafollower.artifact import Artifact, load_artifact
 from metafollower.model import CarFollower
+from metafollower.style import StyleProfile
 
 
 @dataclass(frozen=True)
@@ -118,3 +119,29 @@ class Registry:
 
 def configure_torch(threads: int) -> None:
     torch.set_num_threads(max(1, threads))
+
+
+class StyleCache:
+    """Profiles by (fleet, driver), valid while the driver's events are unchanged."""
+
+    def __init__(self, size: int = 256):
+        self.size = size
+        self._items: OrderedDict[tuple[int, str], tuple[tuple[int, int], StyleProfile]] = (
+            OrderedDict()
+        )
+        self._lock = threading.Lock()
+
+    def get(self, key: tuple[int, str], stamp: tuple[int, int]) -> StyleProfile | None:
+        with self._lock:
+            item = self._items.get(key)
+            if item is None or item[0] != stamp:
+                return None
+            self._items.move_to_end(key)
+            return item[1]
+
+    def put(self, key: tuple[int, str], stamp: tuple[int, int], profile: StyleProfile) -> None:
+        with self._lock:
+            self._items[key] = (stamp, profile)
+            self._items.move_to_end(key)
+            while len(self._items) > self.size:
+                self._items.popitem(last=False)

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from service.config import Settings
 from service.db import Database
 from service.jobs import JobRunner
-from service.registry import Registry
+from service.registry import Registry, StyleCache
 from service.security import KeyRing
 
 
@@ -18,3 +18,4 @@ class AppState:
     registry: Registry
     keys: KeyRing
     jobs: JobRunner
+    style_cache: StyleCache = field(default_factory=StyleCache)

@@ -338,3 +338,37 @@ def test_delete_removes_events_and_deltas(client: TestClient) -> None:
     assert p["personalized"] is False
     client.put("/v1/drivers/alice", headers=A)
     assert client.get("/v1/drivers/alice", headers=A).json()["event_count"] == 0
+
+
+def test_style_matches_the_cli_for_the_same_events(client: TestClient, tmp_path) -> None:
+    import json
+
+    from metafollower.events import read_events, write_events
+    from trainer.cli import main
+
+    events = driver_events(6, seed=4)
+    client.put("/v1/drivers/stylish", headers=A)
+    assert client.get("/v1/drivers/stylish/style", headers=A).status_code == 409  # no events yet
+    body = {"events": [event_json(e, with_accel=True) for e in events]}
+    assert client.post("/v1/drivers/stylish/events", headers=A, json=body).status_code == 201
+    api = client.get("/v1/drivers/stylish/style", headers=A).json()
+    # the same numbers, as the API received them, through the trainer CLI
+    for ev, sent in zip(events, body["events"], strict=True):
+        ev.driver_id = "stylish"
+        for name in ("spacing", "follower_speed", "leader_speed", "follower_accel"):
+            setattr(ev, name, np.asarray(sent[name], dtype=np.float32).astype(np.float64))
+    csv = tmp_path / "stylish.csv"
+    write_events(events, csv)
+    assert len(read_events(csv)) == 6
+    assert main(["style", "--events", str(csv), "--out", str(tmp_path / "style")]) == 0
+    cli = json.loads((tmp_path / "style" / "style.json").read_text())
+    cli_driver = cli["drivers"]["stylish"]
+    assert api["samples"] == cli_driver["samples"] == 6 * 60
+    for a, c in zip(api["spacing_levels"], cli_driver["spacing_levels"], strict=True):
+        assert a["counts"] == c["counts"]
+        assert a["dominant"] == c["dominant"]
+    png = client.get("/v1/drivers/stylish/style.png", headers=A)
+    assert png.status_code == 200 and png.headers["content-type"] == "image/png"
+    assert png.content[:8] == b"\x89PNG\r\n\x1a\n"
+    assert client.get("/v1/drivers/ghost/style", headers=A).status_code == 404
+    assert client.get("/v1/drivers/stylish/style", headers=B).status_code == 404

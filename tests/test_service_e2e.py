@@ -43,7 +43,16 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
         "METAFOLLOWER_API_KEYS": f"e2e:{KEY}",
         "METAFOLLOWER_LOG_LEVEL": "WARNING",
     }
-    cmd = [sys.executable, "-m", "uvicorn", "service.main:app", "--host", "127.0.0.1", "--port", str(port)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "uvicorn",
+        "service.main:app",
+        "--host",
+        "127.0.0.1",
+        "--port",
+        str(port),
+    ]
     proc = subprocess.Popen(cmd, env=env, cwd=Path(__file__).parents[1])
     base = f"http://127.0.0.1:{port}"
     try:
@@ -87,8 +96,13 @@ def test_personalisation_over_http_beats_the_population_model(server: str) -> No
     events = generate(drivers=1, events_per_driver=24, seed=21, driver=CAUTIOUS)
     history, held_out = events[:16], events[16:]
     with httpx.Client(base_url=server, headers=HEADERS, timeout=60) as client:
-        assert client.put("/v1/drivers/cautious", json={"metadata": {"note": "e2e"}}).status_code == 201
-        r = client.post("/v1/drivers/cautious/events", json={"events": [event_json(e) for e in history]})
+        assert (
+            client.put("/v1/drivers/cautious", json={"metadata": {"note": "e2e"}}).status_code
+            == 201
+        )
+        r = client.post(
+            "/v1/drivers/cautious/events", json={"events": [event_json(e) for e in history]}
+        )
         assert r.status_code == 201 and r.json()["accepted"] == 16
         population = [_rollout_mse(client, "cautious", ev) for ev in held_out]
         assert not any(p for _, p in population)
@@ -111,7 +125,9 @@ def test_concurrent_writers_never_see_database_locked(server: str) -> None:
             for ev in events:
                 body = {"events": [event_json(ev, event_id=f"{ev.event_id}-{i}")]}
                 codes.append(client.post(f"/v1/drivers/load-{i}/events", json=body).status_code)
-            codes.append(client.put(f"/v1/drivers/load-{i}", json={"metadata": {"i": i}}).status_code)
+            codes.append(
+                client.put(f"/v1/drivers/load-{i}", json={"metadata": {"i": i}}).status_code
+            )
             return codes
 
     with ThreadPoolExecutor(max_workers=16) as pool:
