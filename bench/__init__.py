@@ -1,0 +1,1 @@
+"""Benchmarks: `python -m bench` writes reports/bench.json and reports/bench.md."""

@@ -1,0 +1,131 @@
+"""Timing statistics, a real server started as the README starts it, and a load generator."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def stats(seconds: list[float] | np.ndarray, scale: float = 1e3) -> dict[str, float]:
+    """Median, p99, min and max of a list of durations, in ms by default."""
+    a = np.asarray(seconds, dtype=np.float64) * scale
+    return {
+        "median": float(np.median(a)),
+        "p99": float(np.percentile(a, 99)),
+        "min": float(a.min()),
+        "max": float(a.max()),
+        "n": int(a.size),
+    }
+
+
+def repeat(fn: Callable[[], Any], *, n: int, warmup: int = 2) -> list[float]:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return times
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextmanager
+def server(db_path: Path, *, env: dict[str, str] | None = None) -> Iterator[tuple[str, int]]:
+    """uvicorn service.main:app, one worker, SQLite: as the README starts it. Yields (url, pid)."""
+    port = free_port()
+    full_env = {
+        **os.environ,
+        "METAFOLLOWER_DATABASE_URL": f"sqlite:///{db_path}",
+        "METAFOLLOWER_LOG_LEVEL": "WARNING",
+        **(env or {}),
+    }
+    cmd = [
+        sys.executable,
+        "-m",
+        "uvicorn",
+        "service.main:app",
+        "--host",
+        "127.0.0.1",
+        "--port",
+        str(port),
+    ]
+    proc = subprocess.Popen(cmd, env=full_env, cwd=ROOT)
+    url = f"http://127.0.0.1:{port}"
+    try:
+        for _ in range(600):
+            if proc.poll() is not None:
+                raise RuntimeError(f"server exited with {proc.returncode}")
+            try:
+                if httpx.get(f"{url}/readyz", timeout=1).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            time.sleep(0.1)
+        else:
+            raise RuntimeError("server not ready after 60 s")
+        yield url, proc.pid
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+
+
+def rss_bytes(pid: int) -> int:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) * 1024
+    raise RuntimeError("no VmRSS")
+
+
+def load(
+    url: str, path: str, body: dict[str, Any], *, clients: int, requests: int, seconds: float
+) -> dict[str, Any]:
+    """`clients` concurrent keep-alive clients POST the same body; bounded in count and time."""
+
+    async def run() -> tuple[list[float], int, float]:
+        latencies: list[float] = []
+        errors = 0
+        sent = 0
+        deadline = time.perf_counter() + seconds
+        limits = httpx.Limits(max_connections=clients, max_keepalive_connections=clients)
+        async with httpx.AsyncClient(base_url=url, limits=limits, timeout=30) as client:
+
+            async def worker() -> None:
+                nonlocal sent, errors
+                while sent < requests and time.perf_counter() < deadline:
+                    sent += 1
+                    t0 = time.perf_counter()
+                    r = await client.post(path, json=body)
+                    latencies.append(time.perf_counter() - t0)
+                    errors += r.status_code != 200
+
+            started = time.perf_counter()
+            await asyncio.gather(*(worker() for _ in range(clients)))
+            return latencies, errors, time.perf_counter() - started
+
+    latencies, errors, wall = asyncio.run(run())
+    return {
+        "clients": clients,
+        "requests": len(latencies),
+        "errors": errors,
+        "requests_per_s": len(latencies) / wall,
+        "latency_ms": stats(latencies),
+    }

@@ -1,0 +1,248 @@
+"""`python -m bench`: every benchmark, one command; writes PREFIX.json and PREFIX.md."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from bench import personalization, serving, storage, training
+from bench.common import ROOT
+from trainer.report import machine
+
+SECTIONS = ("personalization", "serving", "training", "storage")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
+    p.add_argument(
+        "--events", default=str(ROOT / "data" / "zalazone.csv"), help="imported ZalaZone events"
+    )
+    p.add_argument(
+        "--report",
+        default=str(ROOT / "reports" / "zalazone-5fold.json"),
+        help="an evaluate report, for the per-fold meta-training times",
+    )
+    p.add_argument(
+        "--out", default=str(ROOT / "reports" / "bench"), help="PREFIX for PREFIX.json/.md"
+    )
+    p.add_argument("--work", default=str(ROOT / "runs" / "bench"), help="scratch directory")
+    p.add_argument("--only", nargs="+", choices=SECTIONS)
+    p.add_argument("--quick", action="store_true", help="fewer repeats (a smoke run)")
+    p.add_argument(
+        "--drivers", type=int, help="test drivers in the personalisation benchmark (all)"
+    )
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    torch.set_num_threads(1)
+    work = Path(args.work)
+    work.mkdir(parents=True, exist_ok=True)
+    events = Path(args.events)
+    if not events.exists():
+        print(
+            f"error: {events}: no events; run `python -m trainer import ...` first (see README)",
+            file=sys.stderr,
+        )
+        return 2
+    result: dict[str, Any] = {
+        "command": "python -m bench " + shlex.join(sys.argv[1:] if argv is None else list(argv)),
+        "machine": machine(),
+        "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
+    sections = args.only or SECTIONS
+    previous = Path(args.out + ".json")
+    if args.only and previous.exists():  # keep the sections not re-run
+        result = {**json.loads(previous.read_text()), **result}
+    for name in sections:
+        t0 = time.perf_counter()
+        print(f"[bench] {name} …", flush=True)
+        if name == "personalization":
+            result[name] = personalization.run(
+                events, work=work, seed=args.seed, quick=args.quick, max_drivers=args.drivers
+            )
+        elif name == "serving":
+            result[name] = {
+                "in_process": serving.in_process(quick=args.quick),
+                "http": serving.over_http(work=work, quick=args.quick),
+            }
+        elif name == "training":
+            result[name] = training.run(events, report=Path(args.report), quick=args.quick)
+        elif name == "storage":
+            result[name] = storage.run(work=work, drivers=10_000, quick=args.quick)
+        result.setdefault("seconds", {})[name] = time.perf_counter() - t0
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out + ".json").write_text(json.dumps(result, indent=2))
+    Path(args.out + ".md").write_text(markdown(result))
+    print(markdown(result))
+    return 0
+
+
+def _f(x: float, digits: int = 2) -> str:
+    return f"{x:,.{digits}f}"
+
+
+def _ok(met: bool | None) -> str:
+    return "" if met is None else ("met" if met else "**missed**")
+
+
+Row = tuple[str, str, str, bool | None]
+
+
+def _personalization_rows(p: dict[str, Any]) -> list[Row]:
+    n = len(p["per_driver"])
+    return [
+        (
+            "adapt one driver (inner loop + guard)",
+            f"{_f(p['adapt_seconds_median'], 3)} s",
+            "",
+            None,
+        ),
+        (
+            "per-driver IDM by DE (popsize 15, maxiter 60, polish)",
+            f"{_f(p['de_seconds_median'], 1)} s (whole population per call: "
+            f"{_f(p['de_vectorized_seconds_median'], 1)} s)",
+            "",
+            None,
+        ),
+        (
+            "time ratio DE / adapt",
+            f"{_f(p['time_ratio_median'], 1)}×",
+            "≥ 75×",
+            p["time_ratio_median"] >= 75,
+        ),
+        (
+            "query spacing MSE, MetaFollower / per-driver IDM",
+            f"{_f(p['mse_ratio_median'])} (median of {n} drivers; "
+            f"lower on {p['drivers_better_than_de']})",
+            "< 1",
+            p["mse_ratio_median"] < 1,
+        ),
+    ]
+
+
+def _serving_rows(s: dict[str, Any]) -> list[Row]:
+    ip, rows = s["in_process"], []
+    one = ip["predict"]["batch_1"]["latency_ms"]
+    rows.append(
+        (
+            "predict in-process, 1 history",
+            f"{_f(one['median'], 3)} ms (p99 {_f(one['p99'], 3)})",
+            "≤ 0.5 ms",
+            one["median"] <= 0.5,
+        )
+    )
+    for b in (64, 1024):
+        d = ip["predict"][f"batch_{b}"]
+        figure = f"{_f(d['latency_ms']['median'])} ms ({_f(d['histories_per_s'], 0)} histories/s)"
+        rows.append((f"predict in-process, batch {b}", figure, "", None))
+    for h in s["http"]["predict"]:
+        lat = h["latency_ms"]
+        figure = (
+            f"p50 {_f(lat['median'])} ms, p99 {_f(lat['p99'])} ms, "
+            f"{_f(h['requests_per_s'], 0)} req/s, "
+            f"{h['errors']} errors of {h['requests']:,}"
+        )
+        target, met = {
+            1: ("p50 ≤ 3 ms", lat["median"] <= 3),
+            8: ("≥ 500 req/s, no errors", h["requests_per_s"] >= 500 and h["errors"] == 0),
+        }.get(h["clients"], ("", None))
+        rows.append(
+            (f"HTTP predict, personalised driver, {h['clients']} clients", figure, target, met)
+        )
+    for b in (1, 64, 1024):
+        d = ip["rollout"][f"batch_{b}"]
+        lat, sps = d["latency_ms"]["median"], d["follower_steps_per_s"]
+        target, met = {1: ("≤ 5 ms", lat <= 5), 1024: ("≥ 2,000,000 steps/s", sps >= 2e6)}.get(
+            b, ("", None)
+        )
+        rows.append(
+            (
+                f"rollout in-process, {b} × 150 steps",
+                f"{_f(lat)} ms, {_f(sps, 0)} follower-steps/s",
+                target,
+                met,
+            )
+        )
+    h = s["http"]["rollout"]["latency_ms"]
+    rows.append(("HTTP rollout, 150 steps", f"{_f(h['median'])} ms (p99 {_f(h['p99'])})", "", None))
+    return rows
+
+
+def _training_rows(t: dict[str, Any]) -> list[Row]:
+    rows: list[Row] = [
+        (
+            "MAML outer step (10 drivers, 16 + 32 events, K = 5), second-order",
+            f"{_f(t['second_order'])} s",
+            "",
+            None,
+        ),
+        ("MAML outer step, first-order", f"{_f(t['first_order'])} s", "", None),
+        ("pre-training step (128 events)", f"{_f(t['pretrain_seconds_per_iter'], 3)} s", "", None),
+        ("peak memory of meta-training", f"{_f(t['peak_rss_bytes'] / 2**20, 0)} MiB", "", None),
+    ]
+    for f in t.get("fold_meta_training_seconds", []):
+        label = f"meta-training, fold {f['fold']} (pre-train + MAML, evaluation run)"
+        rows.append((label, f"{_f(f['total'] / 60, 1)} min", "≤ 10 min", f["total"] <= 600))
+    return rows
+
+
+def _storage_rows(st: dict[str, Any]) -> list[Row]:
+    mib = 2**20
+    return [
+        (
+            "stored delta",
+            f"{st['delta_bytes']:,} B "
+            f"({_f(st['delta_db_bytes_per_driver'], 0)} B/driver in SQLite)",
+            "",
+            None,
+        ),
+        (
+            f"stored event ({st['event_samples']} samples)",
+            f"{st['event_payload_bytes']:,} B payload, {_f(st['event_db_bytes'], 0)} B in SQLite",
+            "",
+            None,
+        ),
+        (
+            f"service RSS, {st['drivers_with_deltas']:,} drivers with deltas",
+            f"{_f(st['service_rss_idle_bytes'] / mib, 0)} MiB idle, "
+            f"{_f(st['service_rss_after_bytes'] / mib, 0)} "
+            f"MiB after serving {st['drivers_served']:,} of them",
+            "",
+            None,
+        ),
+    ]
+
+
+def markdown(r: dict[str, Any]) -> str:
+    m = r["machine"]
+    lines = [
+        "# MetaFollower benchmarks",
+        "",
+        f"Command: `{r['command']}` ({r['started']}). Machine: {m['cpu']}, {m['cores']} cores, "
+        f"Python {m['python']}, torch {m['torch']}, one torch thread. Figures are medians over "
+        "repeats (p99 where given).",
+        "",
+        "| benchmark | figure | target | |",
+        "|---|---|---|---|",
+    ]
+    builders = {
+        "personalization": _personalization_rows,
+        "serving": _serving_rows,
+        "training": _training_rows,
+        "storage": _storage_rows,
+    }
+    for name, build in builders.items():
+        if name in r:
+            lines += [f"| {a} | {b} | {c} | {_ok(d)} |" for a, b, c, d in build(r[name])]
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
