@@ -40,12 +40,13 @@ def _histories(n: int, length: int = 10) -> list[inference.History]:
 def in_process(*, quick: bool) -> dict[str, Any]:
     art = load_artifact(DEFAULT_ARTIFACT)
     params = {n: p.detach() for n, p in art.model.named_parameters()}
+    weights = inference.Weights.of(params)
     out: dict[str, Any] = {"artifact": art.version, "predict": {}, "rollout": {}}
     for batch in (1, 64, 1024):
         hs = _histories(batch)
 
         def once(hs: list[inference.History] = hs) -> None:
-            inference.predict(art.model, params, hs, dt=0.1)
+            inference.predict(art.model, weights, hs, dt=0.1)
 
         times = repeat(once, n=50 if quick else 300)
         out["predict"][f"batch_{batch}"] = {
@@ -55,7 +56,9 @@ def in_process(*, quick: bool) -> dict[str, Any]:
     events = [_event(i) for i in range(1024)]
     for batch in (1, 64, 1024):
         b = Batch.from_events(events[:batch])
-        net = art.model.bind(params)
+        if batch <= inference.NUMPY_MAX_BATCH:  # as serving does
+            b = b.numpy()
+        net = art.model.bind(weights.for_batch(batch))
 
         def run(b: Batch = b, net=net) -> None:
             with torch.no_grad():

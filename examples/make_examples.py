@@ -37,8 +37,16 @@ def main() -> None:
         "follower_speed": _round(held_out.follower_speed[:10]),
         "leader_speed": _round(held_out.leader_speed[:10]),
     }
-    rollout = {"dt": held_out.dt, "leader_speed": _round(held_out.leader_speed[9:]), "warmup": history}
-    for name, body in (("events.json", upload), ("history.json", history), ("rollout.json", rollout)):
+    rollout = {
+        "dt": held_out.dt,
+        "leader_speed": _round(held_out.leader_speed[9:]),
+        "warmup": history,
+    }
+    for name, body in (
+        ("events.json", upload),
+        ("history.json", history),
+        ("rollout.json", rollout),
+    ):
         (HERE / name).write_text(json.dumps(body, separators=(",", ":")) + "\n")
     truth = {"spacing": _round(held_out.spacing[9:])}
     (HERE / "rollout_observed.json").write_text(json.dumps(truth) + "\n")

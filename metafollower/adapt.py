@@ -19,6 +19,7 @@ from metafollower.model import CarFollower
 from metafollower.simulate import Batch, spacing_mse
 
 Params = dict[str, torch.Tensor]
+HEAD = ("w_head", "b_head")  # the layer that outputs the IDM parameters
 AdaptScope = Literal["all", "head"]
 
 
@@ -46,12 +47,9 @@ class AdaptConfig:
 
 
 def adapted_names(model: CarFollower, scope: AdaptScope) -> list[str]:
+    """The tensors the inner loop moves: every weight, or only the head's."""
     names = [n for n, _ in model.named_parameters()]
-    return (
-        [n for n in names if n.startswith("w_head") or n.startswith("b_head")]
-        if scope == "head"
-        else names
-    )
+    return [n for n in names if n in HEAD] if scope == "head" else names
 
 
 def support_loss(

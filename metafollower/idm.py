@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import torch
 
+from metafollower.backend import Array, ops_for
+
 IDM_PARAM_NAMES = ("v0", "T", "s0", "a", "b")
 GHR_PARAM_NAMES = ("alpha", "m", "l")
 
@@ -46,24 +48,21 @@ class IDMParams:
 
 
 def idm_accel(
-    spacing: torch.Tensor,
-    speed: torch.Tensor,
-    dv: torch.Tensor,
-    params: torch.Tensor,
-    delta: float = DEFAULT_DELTA,
-) -> torch.Tensor:
+    spacing: Array, speed: Array, dv: Array, params: Array, delta: float = DEFAULT_DELTA
+) -> Array:
     """IDM acceleration (paper eq. 1–3); speed ≥ 0, dv = follower − leader speed.
 
     params [..., 5] in IDM_PARAM_NAMES order broadcast against the state; the desired gap s*
-    is clamped at ≥ 0 (SPEC §3). Written with few ops: it runs once per simulated step.
+    is clamped at ≥ 0 (SPEC §3). Torch or NumPy arrays; few operations: it runs every step.
     """
-    v0, T, s0, a, b = params.unbind(-1)
-    half_inv_sqrt_ab = torch.rsqrt(4.0 * a * b)  # 1 / (2 sqrt(ab))
-    desired_gap = (s0 + speed * torch.addcmul(T, dv, half_inv_sqrt_ab)).clamp(min=0.0)
-    gap_term = torch.square(desired_gap / spacing.clamp(min=MIN_GAP))
+    xp = ops_for(params)
+    v0, T, s0, a, b = xp.unbind(params)
+    half_inv_sqrt_ab = xp.rsqrt(4.0 * a * b)  # 1 / (2 sqrt(ab))
+    desired_gap = (s0 + speed * xp.addcmul(T, dv, half_inv_sqrt_ab)).clip(min=0.0)
+    gap_ratio = desired_gap / spacing.clip(min=MIN_GAP)
     ratio = speed / v0
-    free = torch.square(torch.square(ratio)) if delta == 4.0 else ratio**delta
-    return a * (1.0 - free - gap_term)
+    free = (ratio * ratio) * (ratio * ratio) if delta == 4.0 else ratio**delta
+    return a * (1.0 - free - gap_ratio * gap_ratio)
 
 
 def equilibrium_gap(speed: float, p: IDMParams, delta: float = DEFAULT_DELTA) -> float:
@@ -74,13 +73,11 @@ def equilibrium_gap(speed: float, p: IDMParams, delta: float = DEFAULT_DELTA) ->
     return (p.s0 + speed * p.T) / math.sqrt(1.0 - free)
 
 
-def ghr_accel(
-    spacing: torch.Tensor, speed: torch.Tensor, dv: torch.Tensor, params: torch.Tensor
-) -> torch.Tensor:
+def ghr_accel(spacing: Array, speed: Array, dv: Array, params: Array) -> Array:
     """GHR acceleration alpha v^m (v_l − v) / s^l; dv = follower − leader, so (v_l − v) = −dv."""
-    alpha, m, ell = params.unbind(-1)
-    v = speed.clamp(min=0.1)
-    gap = spacing.clamp(min=MIN_GAP)
+    alpha, m, ell = ops_for(params).unbind(params)
+    v = speed.clip(min=0.1)
+    gap = spacing.clip(min=MIN_GAP)
     return alpha * v**m * (-dv) / gap**ell
 
 

@@ -1,24 +1,43 @@
 """Serving-side use of the model: one-step prediction from a history, and rollouts.
 
 Both bind a driver's weights to the network explicitly (thread-safe: the module itself is
-never modified), and the rollout is the trainer's closed-loop simulator.
+never modified), and the rollout is the trainer's closed-loop simulator. Small batches run
+on NumPy, large ones on torch (see `backend`): the same code, whichever is faster.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
 
 from metafollower.adapt import Params
+from metafollower.backend import to_numpy
 from metafollower.model import CarFollower
 from metafollower.simulate import Batch, Rollout
 
 # A history longer than this is cut to its newest samples: in training the LSTM state never
 # ran longer than one event (15 s at 10 Hz).
 MAX_HISTORY = 150
+NUMPY_MAX_BATCH = 32  # up to this many events per call NumPy's lower overhead wins
+
+
+@dataclass(frozen=True)
+class Weights:
+    """A driver's weights, as torch tensors and as NumPy arrays (converted once)."""
+
+    tensors: Params
+    arrays: dict[str, np.ndarray]
+
+    @classmethod
+    def of(cls, params: Params) -> Weights:
+        return cls(params, to_numpy(params))
+
+    def for_batch(self, size: int) -> dict[str, Any]:
+        return dict(self.arrays) if size <= NUMPY_MAX_BATCH else dict(self.tensors)
 
 
 @dataclass
@@ -40,10 +59,8 @@ def _front_padded(values: np.ndarray, length: int) -> np.ndarray:
     return np.concatenate([np.full(length - len(values), values[0], dtype=values.dtype), values])
 
 
-def _stack(series: Sequence[Sequence[float]], length: int) -> torch.Tensor:
-    return torch.from_numpy(
-        np.stack([_front_padded(np.asarray(s, dtype=np.float32), length) for s in series])
-    )
+def _stack(series: Sequence[Sequence[float]], length: int) -> np.ndarray:
+    return np.stack([_front_padded(np.asarray(s, dtype=np.float32), length) for s in series])
 
 
 def window_length(n: int, history: int) -> int:
@@ -52,7 +69,7 @@ def window_length(n: int, history: int) -> int:
 
 
 def predict(
-    model: CarFollower, params: Params, histories: Sequence[History], *, dt: float
+    model: CarFollower, weights: Weights, histories: Sequence[History], *, dt: float
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Acceleration [B] after each history, and the IDM parameters [B, 5] (LSTM-IDM).
 
@@ -73,20 +90,37 @@ def predict(
                 s,
                 _stack([h.follower_speed for h in chosen], n),
                 _stack([h.leader_speed for h in chosen], n),
-                torch.zeros_like(s),
-                torch.ones_like(s, dtype=torch.bool),
+                np.zeros_like(s),
+                np.ones_like(s, dtype=bool),
                 dt,
             )
+            params = weights.for_batch(len(chosen))
+            if len(chosen) > NUMPY_MAX_BATCH:
+                batch = _as_torch(batch)
             a, p = model.bind(params).run(batch, observed=True)
-            accel[idx] = a[:, -1].double().numpy()
+            accel[idx] = np.asarray(a[:, -1], dtype=np.float64)
             if idm is not None and p is not None:
-                idm[idx] = p[:, -1].double().numpy()
+                idm[idx] = np.asarray(p[:, -1], dtype=np.float64)
     return accel, idm
+
+
+def _as_torch(batch: Batch) -> Batch:
+    s, v, vl, a, m = (
+        torch.from_numpy(np.ascontiguousarray(x))
+        for x in (
+            batch.spacing,
+            batch.follower_speed,
+            batch.leader_speed,
+            batch.follower_accel,
+            batch.mask,
+        )
+    )
+    return Batch(s, v, vl, a, m, batch.dt)
 
 
 def rollout(
     model: CarFollower,
-    params: Params,
+    weights: Weights,
     *,
     leader_speed: Sequence[float],
     dt: float,
@@ -124,15 +158,13 @@ def rollout(
     spacing[:w], speed[:w] = s_w, v_w
     spacing[w:], speed[w:] = s_w[-1], v_w[-1]  # placeholders: simulated
     lead = np.concatenate([vl_w[:-1], leader])
-    mask = np.ones(T, dtype=bool)
     batch = Batch(
-        torch.from_numpy(spacing)[None],
-        torch.from_numpy(speed)[None],
-        torch.from_numpy(lead)[None],
-        torch.zeros(1, T),
-        torch.from_numpy(mask)[None],
+        spacing[None],
+        speed[None],
+        lead[None],
+        np.zeros((1, T), np.float32),
+        np.ones((1, T), bool),
         dt,
     )
-    with torch.no_grad():
-        result = model.bind(params).run(batch, warmup=w)
+    result = model.bind(weights.for_batch(1)).run(batch, warmup=w)
     return result, start

@@ -16,9 +16,11 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
+import numpy as np
 import torch
 from torch import nn
 
+from metafollower.backend import Array, NumpyOps, ops_for
 from metafollower.idm import (
     DEFAULT_DELTA,
     IDM_BOUNDS,
@@ -66,15 +68,6 @@ class ModelConfig:
         d["feature_std"] = tuple(d["feature_std"])
         d["bounds"] = {k: (float(v[0]), float(v[1])) for k, v in d["bounds"].items()}
         return cls(**d)
-
-
-def _linear(x: torch.Tensor, w: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """x [..., in] @ w [in, out] + b [out]; per driver: x [D, E, in], w [D, in, out], b [D, out]."""
-    if w.dim() == 3:
-        return torch.baddbmm(b.unsqueeze(1), x, w)
-    if x.dim() == 2:
-        return torch.addmm(b, x, w)
-    return torch.matmul(x, w) + b
 
 
 class CarFollower(nn.Module):
@@ -128,43 +121,50 @@ class CarFollower(nn.Module):
 
 
 class BoundNet:
-    """A CarFollower's computation with a given set of weights (possibly per-driver [D, ...])."""
+    """A CarFollower's computation with given weights (possibly per-driver [D, ...]).
+
+    Torch weights run on torch (autograd for training and adaptation); NumPy weights run the
+    same code on NumPy (the serving fast path for small batches, see `backend`).
+    """
 
     stateful = True
 
-    def __init__(self, net: CarFollower, params: dict[str, torch.Tensor]):
+    def __init__(self, net: CarFollower, params: dict[str, Array]):
         self.config = net.config
+        self.ops = ops_for(params["w_gates"])
         self.w_gates, self.b_gates = params["w_gates"], params["b_gates"]
         self.w_head, self.b_head = params["w_head"], params["b_head"]
-        self.feat_shift: torch.Tensor = net.get_buffer("feat_shift")
-        self.feat_scale: torch.Tensor = net.get_buffer("feat_scale")
-        self.bound_lo: torch.Tensor = net.get_buffer("bound_lo")
-        self.bound_span: torch.Tensor = net.get_buffer("bound_span")
+        names = ("feat_shift", "feat_scale", "bound_lo", "bound_span")
+        buffers: dict[str, Array] = {n: net.get_buffer(n) for n in names}
+        if self.ops is NumpyOps:
+            buffers = {n: b.numpy() for n, b in buffers.items()}
+        self.feat_shift, self.feat_scale = buffers["feat_shift"], buffers["feat_scale"]
+        self.bound_lo, self.bound_span = buffers["bound_lo"], buffers["bound_span"]
 
-    def initial_carry(self, shape: torch.Size) -> tuple[torch.Tensor, torch.Tensor]:
-        zeros = self.w_gates.new_zeros(*shape, self.config.hidden)
+    def initial_carry(self, shape: tuple[int, ...]) -> tuple[Array, Array]:
+        if self.ops is NumpyOps:
+            zeros = np.zeros((*shape, self.config.hidden), dtype=self.w_gates.dtype)
+        else:
+            zeros = self.w_gates.new_zeros(*shape, self.config.hidden)
         return zeros, zeros
 
     def step(
-        self,
-        spacing: torch.Tensor,
-        speed: torch.Tensor,
-        leader_speed: torch.Tensor,
-        carry: tuple[torch.Tensor, torch.Tensor],
-    ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor], torch.Tensor | None]:
+        self, spacing: Array, speed: Array, leader_speed: Array, carry: tuple[Array, Array]
+    ) -> tuple[Array, tuple[Array, Array], Array | None]:
+        xp = self.ops
         h, c = carry  # [*, H]
         H = self.config.hidden
         dv = speed - leader_speed
-        x = torch.addcmul(self.feat_shift, torch.stack([spacing, speed, dv], -1), self.feat_scale)
-        x = x.expand(*h.shape[:-1], N_FEATURES)  # [*, 3], normalised
-        gates = _linear(torch.cat([x, h], -1), self.w_gates, self.b_gates)  # [*, 4H]
-        i, f, o = torch.sigmoid(gates[..., : 3 * H]).chunk(3, -1)
-        c = torch.addcmul(f * c, i, torch.tanh(gates[..., 3 * H :]))
-        h = o * torch.tanh(c)
-        raw = _linear(h, self.w_head, self.b_head)  # [*, P]
+        x = xp.addcmul(self.feat_shift, xp.stack([spacing, speed, dv], -1), self.feat_scale)
+        x = xp.broadcast_to(x, (*h.shape[:-1], N_FEATURES))  # [*, 3], normalised
+        gates = xp.linear(xp.cat([x, h], -1), self.w_gates, self.b_gates)  # [*, 4H]: i, f, o, g
+        ifo = xp.sigmoid(gates[..., : 3 * H])
+        c = xp.addcmul(ifo[..., H : 2 * H] * c, ifo[..., :H], xp.tanh(gates[..., 3 * H :]))
+        h = ifo[..., 2 * H :] * xp.tanh(c)
+        raw = xp.linear(h, self.w_head, self.b_head)  # [*, P]
         if self.config.kind == "lstm":
-            return self.config.accel_limit * torch.tanh(raw[..., 0]), (h, c), None
-        params = torch.addcmul(self.bound_lo, self.bound_span, torch.sigmoid(raw))  # [*, 5]
+            return self.config.accel_limit * xp.tanh(raw[..., 0]), (h, c), None
+        params = xp.addcmul(self.bound_lo, self.bound_span, xp.sigmoid(raw))  # [*, 5] in bounds
         return idm_accel(spacing, speed, dv, params, self.config.delta), (h, c), params
 
     def run(self, batch: Batch, *, observed: bool = False, warmup: int | None = None) -> Any:
@@ -172,7 +172,7 @@ class BoundNet:
             return self._observed(batch)
         return rollout(self, batch, warmup=self.config.history if warmup is None else warmup)
 
-    def _observed(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor | None]:
+    def _observed(self, batch: Batch) -> tuple[Array, Array | None]:
         carry = self.initial_carry(batch.shape)
         accels, params = [], []
         for t in range(batch.steps):
@@ -185,7 +185,8 @@ class BoundNet:
             accels.append(a)
             if p is not None:
                 params.append(p)
-        return torch.stack(accels, -1), (torch.stack(params, -2) if params else None)
+        xp = self.ops
+        return xp.stack(accels, -1), (xp.stack(params, -2) if params else None)
 
 
 class FixedLaw:
@@ -200,7 +201,7 @@ class FixedLaw:
         self.params = params
         self.delta = delta
 
-    def initial_carry(self, shape: torch.Size) -> None:
+    def initial_carry(self, shape: tuple[int, ...]) -> None:
         return None
 
     def step(
@@ -210,12 +211,3 @@ class FixedLaw:
         if self.kind == "idm":
             return idm_accel(spacing, speed, dv, self.params, self.delta), None, None
         return ghr_accel(spacing, speed, dv, self.params), None, None
-
-
-def meta_parameters(model: CarFollower) -> dict[str, torch.Tensor]:
-    """The meta-learned tensors, by name (what a driver's delta is taken against)."""
-    return dict(model.named_parameters())
-
-
-def head_names() -> tuple[str, ...]:
-    return ("w_head", "b_head")

@@ -13,6 +13,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
+from metafollower.backend import Array, ops_for, requires_grad
 from metafollower.events import Event
 
 # Physical limits on the commanded acceleration (m/s²): hard braking and strong acceleration.
@@ -24,16 +25,16 @@ MAX_ACCEL = 5.0
 class Batch:
     """Events as tensors [*batch, T], padded at the end; `mask` marks real samples."""
 
-    spacing: torch.Tensor
-    follower_speed: torch.Tensor
-    leader_speed: torch.Tensor
-    follower_accel: torch.Tensor
-    mask: torch.Tensor
+    spacing: Array  # torch tensors; NumPy arrays on the serving fast path (`numpy()`)
+    follower_speed: Array
+    leader_speed: Array
+    follower_accel: Array
+    mask: Array
     dt: float
 
     @property
-    def shape(self) -> torch.Size:
-        return self.spacing.shape[:-1]
+    def shape(self) -> tuple[int, ...]:
+        return tuple(self.spacing.shape[:-1])
 
     @property
     def steps(self) -> int:
@@ -87,6 +88,11 @@ class Batch:
             self.dt,
         )
 
+    def numpy(self) -> Batch:
+        """The same batch as NumPy arrays (float32), for the serving fast path."""
+        s, v, vl, a, m = (getattr(self, f).numpy() for f in _TENSOR_FIELDS)
+        return Batch(s, v, vl, a, m, self.dt)
+
     def index(self, idx: Any) -> Batch:
         s, v, vl, a, m = (getattr(self, f)[idx] for f in _TENSOR_FIELDS)
         return Batch(s, v, vl, a, m, self.dt)
@@ -100,11 +106,11 @@ class Policy(Protocol):
 
     stateful: bool
 
-    def initial_carry(self, shape: torch.Size) -> Any: ...
+    def initial_carry(self, shape: tuple[int, ...]) -> Any: ...
 
     def step(
-        self, spacing: torch.Tensor, speed: torch.Tensor, leader_speed: torch.Tensor, carry: Any
-    ) -> tuple[torch.Tensor, Any, torch.Tensor | None]:
+        self, spacing: Array, speed: Array, leader_speed: Array, carry: Any
+    ) -> tuple[Array, Any, Array | None]:
         """Return (acceleration, new carry, interpretable parameters [..., P] or None)."""
         ...
 
@@ -113,12 +119,12 @@ class Policy(Protocol):
 class Rollout:
     """A simulated trajectory [*batch, T]; steps before `warmup` replay the observation."""
 
-    spacing: torch.Tensor
-    follower_speed: torch.Tensor
-    follower_accel: torch.Tensor
-    params: torch.Tensor | None  # [*batch, T, P] for models with interpretable parameters
-    collided: torch.Tensor  # [*batch] bool
-    collision_step: torch.Tensor  # [*batch] long, -1 when none
+    spacing: Array
+    follower_speed: Array
+    follower_accel: Array
+    params: Array | None  # [*batch, T, P] for models with interpretable parameters
+    collided: Array  # [*batch] bool
+    collision_step: Array  # [*batch] integer, -1 when none
     warmup: int
 
 
@@ -128,19 +134,21 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
     A stateful policy reads the observed warm-up states first (building its memory), then its
     own simulated states. Speed is integrated ballistically with v ≥ 0 (a follower that would
     reverse stops within the step). A collision (spacing < 0) stops that event: from there its
-    spacing is 0 and its speed frozen, so the remaining steps still count as error.
+    spacing is 0 and its speed frozen, so the remaining steps still count as error. Runs on
+    torch or NumPy arrays alike (the batch's).
     """
     T = batch.steps
     if not 1 <= warmup < T:
         raise ValueError(f"warmup {warmup} must be in [1, {T - 1}] for events of {T} samples")
+    xp = ops_for(batch.spacing)
     dt = batch.dt
     obs_s, obs_v, obs_vl = batch.spacing, batch.follower_speed, batch.leader_speed
     leader_dx = 0.5 * dt * (obs_vl[..., 1:] + obs_vl[..., :-1])  # [*, T-1]
     carry = policy.initial_carry(batch.shape)
-    spacing_out: list[torch.Tensor] = []
-    speed_out: list[torch.Tensor] = []
-    accel_out: list[torch.Tensor] = []
-    params_out: list[torch.Tensor] = []
+    spacing_out: list[Array] = []
+    speed_out: list[Array] = []
+    accel_out: list[Array] = []
+    params_out: list[Array] = []
 
     first = 0 if policy.stateful else warmup - 1
     for t in range(first, warmup - 1):  # memory from observed states; no integration yet
@@ -149,12 +157,17 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
         if p is not None:
             params_out.append(p)
     s, v = obs_s[..., warmup - 1], obs_v[..., warmup - 1]
+    shape: tuple[int, ...] = tuple(s.shape)
     for t in range(warmup - 1, T):
         a, carry, p = policy.step(s, v, obs_vl[..., t], carry)
-        a = _straight_through(a, a.clamp(-MAX_DECEL, MAX_ACCEL))
+        a = _straight_through(a, a.clip(-MAX_DECEL, MAX_ACCEL))
         if t == warmup - 1:  # parameters may add batch dims (e.g. a calibration population)
-            shape = torch.broadcast_shapes(a.shape, s.shape)
-            s, v, a = s.expand(shape), v.expand(shape), a.expand(shape)
+            shape = tuple(np.broadcast_shapes(tuple(a.shape), tuple(s.shape)))
+            s, v, a = (
+                xp.broadcast_to(s, shape),
+                xp.broadcast_to(v, shape),
+                xp.broadcast_to(a, shape),
+            )
         accel_out.append(a)
         if p is not None:
             params_out.append(p)
@@ -165,41 +178,45 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
             s = s + leader_dx[..., t] - dx
     # Events are independent, so stopping a collided event can be done after the loop: the
     # steps it took past its collision are replaced and carry no gradient.
-    sim_s, sim_v = torch.stack(spacing_out, -1), torch.stack(speed_out, -1)
+    sim_s, sim_v = xp.stack(spacing_out, -1), xp.stack(speed_out, -1)
+    n_sim = sim_s.shape[-1]
     hit = (sim_s < 0) & batch.mask[..., warmup - 1 :]
     collided = hit.any(-1)
-    first_hit = torch.where(collided, hit.to(torch.int8).argmax(-1), sim_s.shape[-1])
-    after = torch.arange(sim_s.shape[-1]) >= first_hit.unsqueeze(-1)  # [*, T-warmup+1]
+    first_hit = xp.where(collided, xp.first_true(hit), n_sim)
     if bool(collided.any()):
-        v_hit = sim_v.gather(-1, first_hit.clamp(max=sim_s.shape[-1] - 1).unsqueeze(-1))
-        sim_s = torch.where(after, torch.zeros_like(sim_s), sim_s)
-        sim_v = torch.where(after, v_hit.expand_as(sim_v), sim_v)
-    collision_step = torch.where(collided, first_hit + (warmup - 1), -1)
+        after = xp.arange(n_sim) >= first_hit[..., None]  # [*, T-warmup+1]
+        v_hit = xp.take_last(sim_v, first_hit.clip(max=n_sim - 1))
+        sim_s = xp.where(after, 0.0, sim_s)
+        sim_v = xp.where(after, xp.broadcast_to(v_hit, tuple(sim_v.shape)), sim_v)
+    collision_step = xp.where(collided, first_hit + (warmup - 1), -1)
 
-    head = slice(0, warmup - 1)  # replayed observation before the warm-up ends
-    spacing = torch.cat([obs_s[..., head].expand(*shape, -1), sim_s], -1)
-    speed = torch.cat([obs_v[..., head].expand(*shape, -1), sim_v], -1)
-    accel = torch.stack(accel_out, -1)
+    head = warmup - 1  # replayed observation before the warm-up ends
+    spacing = xp.cat([xp.broadcast_to(obs_s[..., :head], (*shape, head)), sim_s], -1)
+    speed = xp.cat([xp.broadcast_to(obs_v[..., :head], (*shape, head)), sim_v], -1)
+    accel = xp.stack(accel_out, -1)
     if accel.shape[-1] < T:  # stateless policies skipped the early warm-up steps
-        early = batch.follower_accel[..., : T - accel.shape[-1]].expand(*shape, -1)
-        accel = torch.cat([early, accel], -1)
-    params = torch.stack(params_out, -2) if params_out else None
+        missing = T - accel.shape[-1]
+        accel = xp.cat(
+            [xp.broadcast_to(batch.follower_accel[..., :missing], (*shape, missing)), accel], -1
+        )
+    params = xp.stack(params_out, -2) if params_out else None
     if params is not None and params.shape[-2] < T:
-        pad = params[..., :1, :].expand(*params.shape[:-2], T - params.shape[-2], -1)
-        params = torch.cat([pad, params], -2)
+        missing = T - params.shape[-2]
+        pad = xp.broadcast_to(params[..., :1, :], (*params.shape[:-2], missing, params.shape[-1]))
+        params = xp.cat([pad, params], -2)
     return Rollout(spacing, speed, accel, params, collided, collision_step, warmup)
 
 
-def _ballistic(v: torch.Tensor, a: torch.Tensor, dt: float) -> tuple[torch.Tensor, torch.Tensor]:
+def _ballistic(v: Array, a: Array, dt: float) -> tuple[Array, Array]:
     """v += a τ, x += v τ + ½ a τ², with τ = dt, or the time to standstill if that is shorter.
 
     Branch-free: τ = min(dt, v / max(−a, ε)) is dt unless the follower brakes to 0 in the step.
     """
-    tau = (v / (-a).clamp(min=1e-6)).clamp(max=dt)
+    tau = (v / (-a).clip(min=1e-6)).clip(max=dt)
     a_tau = a * tau
-    v_next = (v + a_tau).clamp(min=0.0)
+    v_next = (v + a_tau).clip(min=0.0)
     dx = tau * (v + 0.5 * a_tau)
-    if not (v.requires_grad or a.requires_grad):
+    if not (requires_grad(v) or requires_grad(a)):
         return v_next, dx
     # A stopped follower that keeps braking has zero gradient: it could never learn to move
     # off again. Values stay exact; gradients are those of the unclamped step.
@@ -207,33 +224,33 @@ def _ballistic(v: torch.Tensor, a: torch.Tensor, dt: float) -> tuple[torch.Tenso
     return _straight_through(v + a_dt, v_next), _straight_through(dt * (v + 0.5 * a_dt), dx)
 
 
-def _straight_through(surrogate: torch.Tensor, exact: torch.Tensor) -> torch.Tensor:
+def _straight_through(surrogate: Array, exact: Array) -> Array:
     """The value of `exact` with the gradient of `surrogate` (for limits that kill gradients)."""
-    if not surrogate.requires_grad:
+    if not requires_grad(surrogate):
         return exact
     return surrogate + (exact - surrogate).detach()
 
 
-def closed_loop_mask(batch: Batch, warmup: int) -> torch.Tensor:
+def closed_loop_mask(batch: Batch, warmup: int) -> Array:
     """Real samples that the simulation scores: t ≥ warmup."""
-    m = batch.mask.clone()
+    m = batch.mask.copy() if isinstance(batch.mask, np.ndarray) else batch.mask.clone()
     m[..., :warmup] = False
     return m
 
 
-def spacing_mse(result: Rollout, batch: Batch) -> torch.Tensor:
+def spacing_mse(result: Rollout, batch: Batch) -> Array:
     """Per-event closed-loop spacing MSE [*batch] in m²."""
     return _masked_mean(
         (result.spacing - batch.spacing) ** 2, closed_loop_mask(batch, result.warmup)
     )
 
 
-def speed_mse(result: Rollout, batch: Batch) -> torch.Tensor:
+def speed_mse(result: Rollout, batch: Batch) -> Array:
     """Per-event closed-loop follower-speed MSE [*batch] in m²/s²."""
     err = (result.follower_speed - batch.follower_speed) ** 2
     return _masked_mean(err, closed_loop_mask(batch, result.warmup))
 
 
-def _masked_mean(values: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    m = mask.to(values.dtype)
-    return (values * m).sum(-1) / m.sum(-1).clamp(min=1.0)
+def _masked_mean(values: Array, mask: Array) -> Array:
+    m = mask.to(values.dtype) if isinstance(mask, torch.Tensor) else mask.astype(values.dtype)
+    return (values * m).sum(-1) / m.sum(-1).clip(min=1.0)

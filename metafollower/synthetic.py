@@ -59,7 +59,7 @@ class _DriftingIDM:
     def __init__(self, schedule: torch.Tensor, noise: torch.Tensor):
         self.schedule, self.noise = schedule, noise
 
-    def initial_carry(self, shape: torch.Size) -> int:
+    def initial_carry(self, shape: tuple[int, ...]) -> int:
         return 0
 
     def step(self, spacing, speed, leader_speed, carry: int):

@@ -14,6 +14,7 @@ import structlog
 
 from metafollower.artifact import ArtifactError, read_manifest
 from metafollower.events import read_events, write_events
+from metafollower.inference import Weights
 from metafollower.personalize import personalize
 from service import metrics, store
 from service.personalize import pack_delta, weights_with_delta
@@ -44,7 +45,9 @@ def driver_weights(
         data = store.active_delta_bytes(
             s, fleet_id=fleet_id, driver_id=driver_id, version=model.version
         )
-    weights = DriverWeights(model.version, weights_with_delta(model, data), data is not None)
+    weights = DriverWeights(
+        model.version, Weights.of(weights_with_delta(model, data)), data is not None
+    )
     state.registry.cache.put(key, weights)
     return model, weights
 

@@ -12,6 +12,7 @@ import torch
 
 from metafollower.adapt import AdaptConfig, Params
 from metafollower.artifact import Artifact, load_artifact
+from metafollower.inference import Weights
 from metafollower.model import CarFollower
 from metafollower.style import StyleProfile
 
@@ -53,7 +54,7 @@ class ActiveModel:
 @dataclass(frozen=True)
 class DriverWeights:
     version: str
-    params: Params
+    weights: Weights  # torch and NumPy forms, built once per cached driver
     personalized: bool
 
 

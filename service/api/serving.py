@@ -32,7 +32,7 @@ def _predict(
     check_histories(histories, model, state.settings)
     accel, idm = inference.predict(
         model.model,
-        weights.params,
+        weights.weights,
         [inference.History(h.spacing, h.follower_speed, h.leader_speed) for h in histories],
         dt=model.dt,
     )
@@ -71,7 +71,7 @@ def rollout(driver_id: DriverId, body: RolloutIn, state: StateDep, fleet: FleetD
     warmup = body.warmup
     result, start = inference.rollout(
         model.model,
-        weights.params,
+        weights.weights,
         leader_speed=body.leader_speed,
         dt=model.dt,
         initial_spacing=body.initial_spacing,
@@ -81,12 +81,12 @@ def rollout(driver_id: DriverId, body: RolloutIn, state: StateDep, fleet: FleetD
         else None,
     )
     n = len(body.leader_speed)
-    params = result.params[0, start : start + n].numpy() if result.params is not None else None
+    params = result.params[0, start : start + n] if result.params is not None else None
     step = int(result.collision_step[0])
     return RolloutOut(
-        spacing=_floats(result.spacing[0, start : start + n].numpy()),
-        follower_speed=_floats(result.follower_speed[0, start : start + n].numpy()),
-        follower_accel=_floats(result.follower_accel[0, start : start + n].numpy()),
+        spacing=_floats(result.spacing[0, start : start + n]),
+        follower_speed=_floats(result.follower_speed[0, start : start + n]),
+        follower_accel=_floats(result.follower_accel[0, start : start + n]),
         idm_params=IDMSeriesOut(**{k: _floats(params[:, j]) for j, k in enumerate(IDM_FIELDS)})
         if params is not None
         else None,

@@ -1,0 +1,152 @@
+"""The few array operations the model and the simulator need, for torch and for NumPy.
+
+The network, IDM and the simulator are written once against these. Training and adaptation
+run on torch (autograd); serving small batches runs the very same code on NumPy, whose
+per-operation overhead is a third of torch's on this kind of CPU (a 150-step rollout of
+one event is a few thousand tiny operations, so overhead is all that counts).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from scipy.special import expit
+
+Array = Any  # torch.Tensor or np.ndarray; the functions below accept either
+
+
+class TorchOps:
+    name = "torch"
+
+    @staticmethod
+    def sigmoid(x: Array) -> Array:
+        return torch.sigmoid(x)
+
+    @staticmethod
+    def tanh(x: Array) -> Array:
+        return torch.tanh(x)
+
+    @staticmethod
+    def rsqrt(x: Array) -> Array:
+        return torch.rsqrt(x)
+
+    @staticmethod
+    def addcmul(a: Array, b: Array, c: Array) -> Array:
+        """a + b * c in one operation."""
+        return torch.addcmul(a, b, c)
+
+    @staticmethod
+    def stack(xs: list[Array], axis: int) -> Array:
+        return torch.stack(xs, axis)
+
+    @staticmethod
+    def cat(xs: list[Array], axis: int) -> Array:
+        return torch.cat(xs, axis)
+
+    @staticmethod
+    def unbind(x: Array) -> tuple[Array, ...]:
+        return torch.unbind(x, -1)
+
+    @staticmethod
+    def linear(x: Array, w: Array, b: Array) -> Array:
+        """x [..., in] @ w [in, out] + b; per driver: x [D, E, in], w [D, in, out], b [D, out]."""
+        if w.dim() == 3:
+            return torch.baddbmm(b.unsqueeze(1), x, w)
+        if x.dim() == 2:
+            return torch.addmm(b, x, w)
+        return torch.matmul(x, w) + b
+
+    @staticmethod
+    def broadcast_to(x: Array, shape: tuple[int, ...]) -> Array:
+        return x.expand(shape)
+
+    @staticmethod
+    def where(cond: Array, a: Array, b: Array) -> Array:
+        return torch.where(cond, a, b)
+
+    @staticmethod
+    def first_true(mask: Array) -> Array:
+        """Index of the first True along the last axis (0 when none)."""
+        return mask.to(torch.int8).argmax(-1)
+
+    @staticmethod
+    def take_last(x: Array, index: Array) -> Array:
+        return x.gather(-1, index.unsqueeze(-1))
+
+    @staticmethod
+    def arange(n: int) -> Array:
+        return torch.arange(n)
+
+
+class NumpyOps:
+    name = "numpy"
+
+    @staticmethod
+    def sigmoid(x: Array) -> Array:
+        return expit(x)
+
+    @staticmethod
+    def tanh(x: Array) -> Array:
+        return np.tanh(x)
+
+    @staticmethod
+    def rsqrt(x: Array) -> Array:
+        return 1.0 / np.sqrt(x)
+
+    @staticmethod
+    def addcmul(a: Array, b: Array, c: Array) -> Array:
+        return a + b * c
+
+    @staticmethod
+    def stack(xs: list[Array], axis: int) -> Array:
+        return np.stack(xs, axis)
+
+    @staticmethod
+    def cat(xs: list[Array], axis: int) -> Array:
+        return np.concatenate(xs, axis)
+
+    @staticmethod
+    def unbind(x: Array) -> tuple[Array, ...]:
+        return tuple(np.moveaxis(x, -1, 0))
+
+    @staticmethod
+    def linear(x: Array, w: Array, b: Array) -> Array:
+        return x @ w + b
+
+    @staticmethod
+    def broadcast_to(x: Array, shape: tuple[int, ...]) -> Array:
+        return np.broadcast_to(x, shape)
+
+    @staticmethod
+    def where(cond: Array, a: Array, b: Array) -> Array:
+        return np.where(cond, a, b)
+
+    @staticmethod
+    def first_true(mask: Array) -> Array:
+        return mask.argmax(-1)
+
+    @staticmethod
+    def take_last(x: Array, index: Array) -> Array:
+        return np.take_along_axis(x, index[..., None], -1)
+
+    @staticmethod
+    def arange(n: int) -> Array:
+        return np.arange(n)
+
+
+Ops = type[TorchOps] | type[NumpyOps]
+
+
+def ops_for(x: Array) -> Ops:
+    return TorchOps if isinstance(x, torch.Tensor) else NumpyOps
+
+
+def requires_grad(x: Array) -> bool:
+    return bool(getattr(x, "requires_grad", False))
+
+
+def to_numpy(params: dict[str, torch.Tensor]) -> dict[str, np.ndarray]:
+    """Weights as float32 NumPy arrays (for the serving fast path)."""
+    return {n: p.detach().cpu().numpy().astype(np.float32) for n, p in params.items()}
