@@ -372,3 +372,33 @@ def test_style_matches_the_cli_for_the_same_events(client: TestClient, tmp_path)
     assert png.content[:8] == b"\x89PNG\r\n\x1a\n"
     assert client.get("/v1/drivers/ghost/style", headers=A).status_code == 404
     assert client.get("/v1/drivers/stylish/style", headers=B).status_code == 404
+
+
+def test_retrain_job_trains_registers_and_can_activate(db_url, artifact_dir, tmp_path) -> None:
+    """The trainer runs in its own process on the stored events plus a base file."""
+    from metafollower.events import write_events
+    from metafollower.synthetic import generate
+    from service.main import create_app
+    from service_fixtures import make_settings
+
+    base = tmp_path / "base.csv"
+    write_events(generate(drivers=4, events_per_driver=6, seed=8, seconds=4.0), base)
+    with TestClient(create_app(make_settings(db_url, artifact_dir, tmp_path))) as c:
+        _create(c, "stored", A, n=6)
+        body = {"base_events": str(base), "quick": True, "pretrain_iters": 2, "meta_iters": 1, "activate": True}
+        assert c.post("/v1/admin/retrain", headers=A, json=body).status_code == 403
+        r = c.post("/v1/admin/retrain", headers=ADMIN, json=body)
+        assert r.status_code == 202
+        job_url = r.headers["location"]
+        for _ in range(1800):
+            job = c.get(job_url, headers=ADMIN).json()
+            if job["status"] in ("succeeded", "failed"):
+                break
+            time.sleep(0.1)
+        assert job["status"] == "succeeded", job
+        result = job["result"]
+        assert result["stored_events"] == 6 and result["activated"] is True
+        assert c.get("/v1/models/active", headers=A).json()["version"] == result["version"]
+        assert result["readapt"]["drivers"] == 1
+        models = c.get("/v1/models", headers=A).json()
+        assert len(models) == 2 and models[1]["manifest"]["training"]["data"]["drivers"] == 5
