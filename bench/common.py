@@ -3,10 +3,6 @@
 from __future__ import annotations
 
 import asyncio
-import os
-import socket
-import subprocess
-import sys
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -15,6 +11,8 @@ from typing import Any
 
 import httpx
 import numpy as np
+
+from service.devserver import running_server
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -42,50 +40,15 @@ def repeat(fn: Callable[[], Any], *, n: int, warmup: int = 2) -> list[float]:
     return times
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @contextmanager
 def server(db_path: Path, *, env: dict[str, str] | None = None) -> Iterator[tuple[str, int]]:
-    """uvicorn service.main:app, one worker, SQLite: as the README starts it. Yields (url, pid)."""
-    port = free_port()
-    full_env = {
-        **os.environ,
+    """The service on SQLite at db_path (one uvicorn worker, as the README starts it)."""
+    settings = {
         "METAFOLLOWER_DATABASE_URL": f"sqlite:///{db_path}",
         "METAFOLLOWER_LOG_LEVEL": "WARNING",
-        **(env or {}),
     }
-    cmd = [
-        sys.executable,
-        "-m",
-        "uvicorn",
-        "service.main:app",
-        "--host",
-        "127.0.0.1",
-        "--port",
-        str(port),
-    ]
-    proc = subprocess.Popen(cmd, env=full_env, cwd=ROOT)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        for _ in range(600):
-            if proc.poll() is not None:
-                raise RuntimeError(f"server exited with {proc.returncode}")
-            try:
-                if httpx.get(f"{url}/readyz", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            time.sleep(0.1)
-        else:
-            raise RuntimeError("server not ready after 60 s")
-        yield url, proc.pid
-    finally:
-        proc.terminate()
-        proc.wait(timeout=30)
+    with running_server({**settings, **(env or {})}) as running:
+        yield running
 
 
 def rss_bytes(pid: int) -> int:

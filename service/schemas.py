@@ -90,11 +90,13 @@ class DriverIn(_Body):
     metadata: dict[str, Any] = Field(default_factory=dict)
 
 
-class AdaptationOut(BaseModel):
+class AdaptationFields(BaseModel):
+    """What one adaptation did (losses are closed-loop spacing MSE, m²)."""
+
     model_version: str
     steps: int
-    events_used: int
-    validation_events: int
+    events_used: int = Field(description="event windows the inner loop ran on")
+    validation_events: int = Field(description="newest windows held out to judge the delta")
     support_loss_before: float
     support_loss_after: float
     validation_before: float | None
@@ -102,6 +104,9 @@ class AdaptationOut(BaseModel):
     activated: bool
     reason: str
     duration_s: float
+
+
+class AdaptationOut(AdaptationFields):
     created: datetime
 
 
@@ -120,19 +125,8 @@ class AdaptIn(_Body):
     wait: bool = True
 
 
-class AdaptResult(BaseModel):
+class AdaptResult(AdaptationFields):
     driver_id: str
-    model_version: str
-    steps: int
-    events_used: int
-    validation_events: int
-    support_loss_before: float
-    support_loss_after: float
-    validation_before: float | None
-    validation_after: float | None
-    activated: bool
-    reason: str
-    duration_s: float
 
 
 JobStatus = Literal["pending", "running", "succeeded", "failed"]

@@ -376,16 +376,23 @@ def test_style_matches_the_cli_for_the_same_events(client: TestClient, tmp_path)
 
 def test_retrain_job_trains_registers_and_can_activate(db_url, artifact_dir, tmp_path) -> None:
     """The trainer runs in its own process on the stored events plus a base file."""
+    from service_fixtures import make_settings
+
     from metafollower.events import write_events
     from metafollower.synthetic import generate
     from service.main import create_app
-    from service_fixtures import make_settings
 
     base = tmp_path / "base.csv"
     write_events(generate(drivers=4, events_per_driver=6, seed=8, seconds=4.0), base)
     with TestClient(create_app(make_settings(db_url, artifact_dir, tmp_path))) as c:
         _create(c, "stored", A, n=6)
-        body = {"base_events": str(base), "quick": True, "pretrain_iters": 2, "meta_iters": 1, "activate": True}
+        body = {
+            "base_events": str(base),
+            "quick": True,
+            "pretrain_iters": 2,
+            "meta_iters": 1,
+            "activate": True,
+        }
         assert c.post("/v1/admin/retrain", headers=A, json=body).status_code == 403
         r = c.post("/v1/admin/retrain", headers=ADMIN, json=body)
         assert r.status_code == 202

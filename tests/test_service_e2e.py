@@ -2,14 +2,8 @@
 
 from __future__ import annotations
 
-import os
-import socket
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import httpx
 import numpy as np
@@ -19,6 +13,7 @@ from service_fixtures import event_json
 from metafollower.idm import IDMParams
 from metafollower.synthetic import generate
 from service.config import DEFAULT_ARTIFACT
+from service.devserver import running_server
 
 KEY = "e2e-fleet-key-0123456789"
 HEADERS = {"X-API-Key": KEY}
@@ -26,51 +21,17 @@ HEADERS = {"X-API-Key": KEY}
 CAUTIOUS = IDMParams(v0=26.0, T=2.4, s0=5.0, a=0.7, b=1.2)
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    port = _free_port()
     db = tmp_path_factory.mktemp("e2e") / "service.db"
     env = {
-        **os.environ,
         "METAFOLLOWER_DATABASE_URL": f"sqlite:///{db}",
         "METAFOLLOWER_ARTIFACT": str(DEFAULT_ARTIFACT),
         "METAFOLLOWER_API_KEYS": f"e2e:{KEY}",
         "METAFOLLOWER_LOG_LEVEL": "WARNING",
     }
-    cmd = [
-        sys.executable,
-        "-m",
-        "uvicorn",
-        "service.main:app",
-        "--host",
-        "127.0.0.1",
-        "--port",
-        str(port),
-    ]
-    proc = subprocess.Popen(cmd, env=env, cwd=Path(__file__).parents[1])
-    base = f"http://127.0.0.1:{port}"
-    try:
-        for _ in range(300):
-            if proc.poll() is not None:
-                raise RuntimeError(f"server exited with {proc.returncode}")
-            try:
-                if httpx.get(f"{base}/readyz", timeout=1).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            time.sleep(0.1)
-        else:
-            raise RuntimeError("server did not become ready in 30 s")
-        yield base
-    finally:
-        proc.terminate()
-        proc.wait(timeout=20)
+    with running_server(env) as (url, _pid):
+        yield url
 
 
 def _rollout_mse(client: httpx.Client, driver: str, ev) -> tuple[float, bool]:
