@@ -153,14 +153,10 @@ class BoundNet:
     ) -> tuple[Array, tuple[Array, Array], Array | None]:
         xp = self.ops
         h, c = carry  # [*, H]
-        H = self.config.hidden
         dv = speed - leader_speed
         x = xp.addcmul(self.feat_shift, xp.stack([spacing, speed, dv], -1), self.feat_scale)
         x = xp.broadcast_to(x, (*h.shape[:-1], N_FEATURES))  # [*, 3], normalised
-        gates = xp.linear(xp.cat([x, h], -1), self.w_gates, self.b_gates)  # [*, 4H]: i, f, o, g
-        ifo = xp.sigmoid(gates[..., : 3 * H])
-        c = xp.addcmul(ifo[..., H : 2 * H] * c, ifo[..., :H], xp.tanh(gates[..., 3 * H :]))
-        h = ifo[..., 2 * H :] * xp.tanh(c)
+        h, c = xp.lstm_cell(xp.cat([x, h], -1), c, self.w_gates, self.b_gates)  # [*, H]
         raw = xp.linear(h, self.w_head, self.b_head)  # [*, P]
         if self.config.kind == "lstm":
             return self.config.accel_limit * xp.tanh(raw[..., 0]), (h, c), None
