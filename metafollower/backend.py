@@ -64,8 +64,46 @@ class _LSTMCell(torch.autograd.Function):
         return torch.matmul(dz, w.T), dct * f, flat_x.T @ flat_dz, flat_dz.sum(0)
 
 
+def ballistic_step(v: Array, a: Array, dt: float) -> tuple[Array, Array]:
+    """v += a τ, x += v τ + ½ a τ², with τ = dt, or the time to standstill if that is shorter.
+
+    Branch-free: τ = min(dt, v / max(−a, ε)) is dt unless the follower brakes to 0 in the step.
+    """
+    tau = (v / (-a).clip(min=1e-6)).clip(max=dt)
+    a_tau = a * tau
+    return (v + a_tau).clip(min=0.0), tau * (v + 0.5 * a_tau)
+
+
+class _Ballistic(torch.autograd.Function):
+    """The physical step (acceleration limits, v ≥ 0) with the gradient of the unlimited one.
+
+    A stopped follower that keeps braking, or a command beyond the limits, has a zero
+    gradient: the model could never learn its way out. The values stay exact; the gradient
+    is that of v + a dt and v dt + ½ a dt² (straight-through), linear, so also twice.
+    """
+
+    @staticmethod
+    def forward(v: Array, a: Array, dt: float, a_min: float, a_max: float) -> tuple[Array, Array]:
+        return ballistic_step(v, a.clamp(a_min, a_max), dt)
+
+    @staticmethod
+    def setup_context(ctx: Any, inputs: tuple[Any, ...], output: Any) -> None:
+        ctx.dt = inputs[2]
+
+    @staticmethod
+    def backward(ctx: Any, g_v: Array, g_dx: Array) -> tuple[Array | None, ...]:
+        dt = ctx.dt
+        return g_v + g_dx * dt, g_v * dt + g_dx * (0.5 * dt * dt), None, None, None
+
+
 class TorchOps:
     name = "torch"
+
+    @staticmethod
+    def ballistic(v: Array, a: Array, dt: float, a_min: float, a_max: float) -> tuple[Array, Array]:
+        if v.requires_grad or a.requires_grad:
+            return _Ballistic.apply(v, a, dt, a_min, a_max)
+        return ballistic_step(v, a.clamp(a_min, a_max), dt)
 
     @staticmethod
     def lstm_cell(xh: Array, c: Array, w: Array, b: Array) -> tuple[Array, Array]:
@@ -135,6 +173,10 @@ class TorchOps:
 
 class NumpyOps:
     name = "numpy"
+
+    @staticmethod
+    def ballistic(v: Array, a: Array, dt: float, a_min: float, a_max: float) -> tuple[Array, Array]:
+        return ballistic_step(v, a.clip(a_min, a_max), dt)
 
     @staticmethod
     def lstm_cell(xh: Array, c: Array, w: Array, b: Array) -> tuple[Array, Array]:

@@ -13,7 +13,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from metafollower.backend import Array, ops_for, requires_grad
+from metafollower.backend import Array, ops_for
 from metafollower.events import Event
 
 # Physical limits on the commanded acceleration (m/s²): hard braking and strong acceleration.
@@ -160,7 +160,6 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
     shape: tuple[int, ...] = tuple(s.shape)
     for t in range(warmup - 1, T):
         a, carry, p = policy.step(s, v, obs_vl[..., t], carry)
-        a = _straight_through(a, a.clip(-MAX_DECEL, MAX_ACCEL))
         if t == warmup - 1:  # parameters may add batch dims (e.g. a calibration population)
             shape = tuple(np.broadcast_shapes(tuple(a.shape), tuple(s.shape)))
             s, v, a = (
@@ -168,13 +167,13 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
                 xp.broadcast_to(v, shape),
                 xp.broadcast_to(a, shape),
             )
-        accel_out.append(a)
+        accel_out.append(a.clip(-MAX_DECEL, MAX_ACCEL))  # what the follower does
         if p is not None:
             params_out.append(p)
         spacing_out.append(s)
         speed_out.append(v)
-        if t < T - 1:
-            v, dx = _ballistic(v, a, dt)
+        if t < T - 1:  # limits and v ≥ 0 inside, with straight-through gradients
+            v, dx = xp.ballistic(v, a, dt, -MAX_DECEL, MAX_ACCEL)
             s = s + leader_dx[..., t] - dx
     # Events are independent, so stopping a collided event can be done after the loop: the
     # steps it took past its collision are replaced and carry no gradient.
@@ -205,30 +204,6 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
         pad = xp.broadcast_to(params[..., :1, :], (*params.shape[:-2], missing, params.shape[-1]))
         params = xp.cat([pad, params], -2)
     return Rollout(spacing, speed, accel, params, collided, collision_step, warmup)
-
-
-def _ballistic(v: Array, a: Array, dt: float) -> tuple[Array, Array]:
-    """v += a τ, x += v τ + ½ a τ², with τ = dt, or the time to standstill if that is shorter.
-
-    Branch-free: τ = min(dt, v / max(−a, ε)) is dt unless the follower brakes to 0 in the step.
-    """
-    tau = (v / (-a).clip(min=1e-6)).clip(max=dt)
-    a_tau = a * tau
-    v_next = (v + a_tau).clip(min=0.0)
-    dx = tau * (v + 0.5 * a_tau)
-    if not (requires_grad(v) or requires_grad(a)):
-        return v_next, dx
-    # A stopped follower that keeps braking has zero gradient: it could never learn to move
-    # off again. Values stay exact; gradients are those of the unclamped step.
-    a_dt = a * dt
-    return _straight_through(v + a_dt, v_next), _straight_through(dt * (v + 0.5 * a_dt), dx)
-
-
-def _straight_through(surrogate: Array, exact: Array) -> Array:
-    """The value of `exact` with the gradient of `surrogate` (for limits that kill gradients)."""
-    if not requires_grad(surrogate):
-        return exact
-    return surrogate + (exact - surrogate).detach()
 
 
 def closed_loop_mask(batch: Batch, warmup: int) -> Array:

@@ -64,9 +64,9 @@ def test_idm_brakes_in_time_behind_the_same_leader() -> None:
 
 def test_speed_never_negative_and_stop_is_exact() -> None:
     # a follower braking at 5 m/s² from 0.2 m/s stops within one 0.1 s step after 4 mm
-    from metafollower.simulate import _ballistic
+    from metafollower.backend import ballistic_step
 
-    v_next, dx = _ballistic(torch.tensor([0.2, 3.0]), torch.tensor([-5.0, -5.0]), 0.1)
+    v_next, dx = ballistic_step(torch.tensor([0.2, 3.0]), torch.tensor([-5.0, -5.0]), 0.1)
     assert v_next.tolist() == pytest.approx([0.0, 2.5], abs=1e-6)
     assert dx.tolist() == pytest.approx([0.2**2 / 10.0, 3.0 * 0.1 - 0.5 * 5.0 * 0.01])
 
@@ -106,3 +106,16 @@ def test_padded_events_score_only_their_own_samples() -> None:
         rollout(law, Batch.from_events([short]), warmup=5), Batch.from_events([short])
     )
     assert float(both[1]) == pytest.approx(float(alone[0]), rel=1e-5)
+
+
+def test_limits_pass_gradients_straight_through() -> None:
+    """At standstill with braking commanded, and beyond the limits, the gradient survives."""
+    from metafollower.backend import TorchOps
+
+    v = torch.tensor([0.0, 10.0, 10.0], requires_grad=True)
+    a = torch.tensor([-3.0, -20.0, 0.5], requires_grad=True)
+    v_next, dx = TorchOps.ballistic(v, a, 0.1, -9.0, 5.0)
+    assert v_next.tolist() == pytest.approx([0.0, 9.1, 10.05])  # exact values: stop, limit
+    (v_next.sum() + dx.sum()).backward()
+    assert a.grad.tolist() == pytest.approx([0.1 + 0.005] * 3)
+    assert v.grad.tolist() == pytest.approx([1.1] * 3)
