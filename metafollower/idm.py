@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 
@@ -53,8 +54,17 @@ def idm_accel(
     """IDM acceleration (paper eq. 1–3); speed ≥ 0, dv = follower − leader speed.
 
     params [..., 5] in IDM_PARAM_NAMES order broadcast against the state; the desired gap s*
-    is clamped at ≥ 0 (SPEC §3). Torch or NumPy arrays; few operations: it runs every step.
+    is clamped at ≥ 0 (SPEC §3). Torch or NumPy arrays. Under autograd it is one node with a
+    hand-written (twice differentiable) backward: it runs at every simulated step.
     """
+    if isinstance(params, torch.Tensor) and any(
+        getattr(x, "requires_grad", False) for x in (spacing, speed, dv, params)
+    ):
+        return _IDMAccel.apply(spacing, speed, dv, params, delta)
+    return _idm_formula(spacing, speed, dv, params, delta)
+
+
+def _idm_formula(spacing: Array, speed: Array, dv: Array, params: Array, delta: float) -> Array:
     xp = ops_for(params)
     v0, T, s0, a, b = xp.unbind(params)
     half_inv_sqrt_ab = xp.rsqrt(4.0 * a * b)  # 1 / (2 sqrt(ab))
@@ -63,6 +73,66 @@ def idm_accel(
     ratio = speed / v0
     free = (ratio * ratio) * (ratio * ratio) if delta == 4.0 else ratio**delta
     return a * (1.0 - free - gap_ratio * gap_ratio)
+
+
+def _sum_to(grad: torch.Tensor, shape: torch.Size) -> torch.Tensor:
+    """Undo broadcasting: sum a gradient down to an input's shape."""
+    while grad.dim() > len(shape):
+        grad = grad.sum(0)
+    for i, n in enumerate(shape):
+        if n == 1 and grad.shape[i] != 1:
+            grad = grad.sum(i, keepdim=True)
+    return grad
+
+
+class _IDMAccel(torch.autograd.Function):
+    """IDM as one autograd node; the backward is made of torch ops, so MAML's second order
+    differentiates through it. Checked against finite differences (gradcheck, gradgradcheck)."""
+
+    @staticmethod
+    def forward(spacing: Array, speed: Array, dv: Array, params: Array, delta: float) -> Array:
+        return _idm_formula(spacing, speed, dv, params, delta)
+
+    @staticmethod
+    def setup_context(ctx: Any, inputs: tuple[Any, ...], output: Any) -> None:
+        spacing, speed, dv, params, delta = inputs
+        ctx.save_for_backward(spacing, speed, dv, params)
+        ctx.delta = delta
+
+    @staticmethod
+    def backward(ctx: Any, grad: Array) -> tuple[Array | None, ...]:
+        s, v, dv, p = ctx.saved_tensors
+        delta = ctx.delta
+        v0, T, s0, a, b = p.unbind(-1)
+        k = torch.rsqrt(4.0 * a * b)
+        inner = T + dv * k  # ∂s*/∂v
+        raw = s0 + v * inner
+        on = (raw > 0).to(raw.dtype)  # s* clamped at 0: no gradient there
+        gap = s.clamp(min=MIN_GAP)
+        q = raw * on / gap  # s* / s
+        r = v / v0
+        g_q = grad * (-2.0 * a * q)
+        g_star = g_q * on / gap
+        g_k = g_star * v * dv
+        d_spacing = g_q * (-q / gap) * (s > MIN_GAP).to(s.dtype)
+        d_speed = -grad * a * delta * r ** (delta - 1) / v0 + g_star * inner
+        d_params = torch.stack(
+            [
+                grad * a * delta * r**delta / v0,  # v0
+                g_star * v,  # T
+                g_star,  # s0
+                grad * (1.0 - r**delta - q * q) - 0.5 * g_k * k / a,  # a
+                -0.5 * g_k * k / b,  # b
+            ],
+            -1,
+        )
+        return (
+            _sum_to(d_spacing, s.shape),
+            _sum_to(d_speed, v.shape),
+            _sum_to(g_star * v * k, dv.shape),
+            _sum_to(d_params, p.shape),
+            None,
+        )
 
 
 def equilibrium_gap(speed: float, p: IDMParams, delta: float = DEFAULT_DELTA) -> float:

@@ -42,3 +42,20 @@ def test_squash_stays_inside_bounds_and_inverts() -> None:
         assert (values[:, j] >= lo).all() and (values[:, j] <= hi).all()
     inside = P.as_tensor()
     assert torch.allclose(squash(unsquash(inside, IDM_BOUNDS), IDM_BOUNDS), inside, rtol=1e-4)
+
+
+def test_fused_idm_gradients_match_finite_differences() -> None:
+    from torch.autograd import gradcheck, gradgradcheck
+
+    torch.manual_seed(0)
+    s = (torch.rand(6, dtype=torch.float64) * 30 + 0.5).requires_grad_()
+    v = (torch.rand(6, dtype=torch.float64) * 20 + 0.5).requires_grad_()
+    dv = torch.randn(6, dtype=torch.float64).requires_grad_()
+    per_sample = (
+        P.as_tensor().double().expand(6, 5) * (1 + 0.1 * torch.rand(6, 5, dtype=torch.float64))
+    ).requires_grad_()
+    shared = P.as_tensor().double().requires_grad_()  # broadcast against the state
+    for params in (per_sample, shared):
+        args = (s, v, dv, params)
+        assert gradcheck(idm_accel, args)
+        assert gradgradcheck(idm_accel, args)
