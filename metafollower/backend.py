@@ -17,53 +17,6 @@ from scipy.special import expit
 Array = Any  # torch.Tensor or np.ndarray; the functions below accept either
 
 
-class _LSTMCell(torch.autograd.Function):
-    """The LSTM cell as one autograd node with a hand-written backward.
-
-    The backward is made of differentiable torch ops (double backward works: MAML), and it
-    replaces about twenty small autograd nodes per step, whose bookkeeping dominated the
-    cost of training through 150-step rollouts. Checked by gradcheck/gradgradcheck.
-    """
-
-    @staticmethod
-    def forward(xh: Array, c: Array, w: Array, b: Array) -> tuple[Array, ...]:
-        H = c.shape[-1]
-        z = torch.baddbmm(b.unsqueeze(1), xh, w) if w.dim() == 3 else torch.matmul(xh, w) + b
-        ifo = torch.sigmoid(z[..., : 3 * H])  # input, forget, output gates
-        g = torch.tanh(z[..., 3 * H :])
-        c_next = torch.addcmul(ifo[..., H : 2 * H] * c, ifo[..., :H], g)
-        tc = torch.tanh(c_next)
-        return ifo[..., 2 * H :] * tc, c_next, ifo, g, tc
-
-    @staticmethod
-    def setup_context(ctx: Any, inputs: tuple[Array, ...], output: tuple[Array, ...]) -> None:
-        xh, c, w, _ = inputs
-        _, _, ifo, g, tc = output
-        ctx.save_for_backward(xh, c, w, ifo, g, tc)
-
-    @staticmethod
-    def backward(ctx: Any, *grads: Array) -> tuple[Array, ...]:
-        xh, c, w, ifo, g, tc = ctx.saved_tensors
-        dh, dc_next, difo, dg, dtc = (
-            x if x is not None else torch.zeros_like(ref)
-            for x, ref in zip(grads, (tc, tc, ifo, g, tc), strict=True)
-        )
-        H = c.shape[-1]
-        i, f, o = ifo[..., :H], ifo[..., H : 2 * H], ifo[..., 2 * H :]
-        dct = dc_next + (dh * o + dtc) * (1 - tc * tc)
-        d_ifo = torch.cat([dct * g, dct * c, dh * tc], -1) + difo
-        dz = torch.cat([d_ifo * ifo * (1 - ifo), (dct * i + dg) * (1 - g * g)], -1)
-        if w.dim() == 3:  # per-driver weights [D, in, 4H]
-            return (
-                torch.bmm(dz, w.transpose(1, 2)),
-                dct * f,
-                torch.bmm(xh.transpose(1, 2), dz),
-                dz.sum(1),
-            )
-        flat_x, flat_dz = xh.reshape(-1, xh.shape[-1]), dz.reshape(-1, dz.shape[-1])
-        return torch.matmul(dz, w.T), dct * f, flat_x.T @ flat_dz, flat_dz.sum(0)
-
-
 def ballistic_step(v: Array, a: Array, dt: float) -> tuple[Array, Array]:
     """v += a τ, x += v τ + ½ a τ², with τ = dt, or the time to standstill if that is shorter.
 
@@ -107,9 +60,16 @@ class TorchOps:
 
     @staticmethod
     def lstm_cell(xh: Array, c: Array, w: Array, b: Array) -> tuple[Array, Array]:
-        """(h, c) after one step; xh = [input, h] [..., in + H], w [in + H, 4H] (i, f, o, g)."""
-        h, c_next, *_ = _LSTMCell.apply(xh, c, w, b)
-        return h, c_next
+        """(h, c) after one step; xh = [input, h] [..., in + H], w [in + H, 4H] (i, f, o, g).
+
+        Left to autograd: a hand-fused version measured no faster here (its backward needs
+        about as many operations as autograd's own nodes).
+        """
+        H = c.shape[-1]
+        z = TorchOps.linear(xh, w, b)
+        ifo = torch.sigmoid(z[..., : 3 * H])
+        c_next = torch.addcmul(ifo[..., H : 2 * H] * c, ifo[..., :H], torch.tanh(z[..., 3 * H :]))
+        return ifo[..., 2 * H :] * torch.tanh(c_next), c_next
 
     @staticmethod
     def sigmoid(x: Array) -> Array:

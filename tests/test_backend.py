@@ -69,20 +69,3 @@ def test_rollout_starts_from_the_given_state(small_model: CarFollower) -> None:
     )
     assert start == small_model.config.history - 1
     assert result.spacing[0, start] == np.float32(20.0) and result.spacing.shape[-1] == start + 50
-
-
-def test_fused_lstm_cell_gradients_match_autograd() -> None:
-    """First and second derivatives of the hand-written backward, against finite differences."""
-    from torch.autograd import gradcheck, gradgradcheck
-
-    from metafollower.backend import TorchOps
-
-    H = 3
-    shapes = {
-        "shared weights": ((4, 2 + H), (4, H), (2 + H, 4 * H), (4 * H,)),
-        "per-driver weights": ((2, 4, 2 + H), (2, 4, H), (2, 2 + H, 4 * H), (2, 4 * H)),
-    }
-    for name, shape in shapes.items():
-        args = tuple(torch.randn(s, dtype=torch.float64, requires_grad=True) for s in shape)
-        assert gradcheck(TorchOps.lstm_cell, args), name
-        assert gradgradcheck(TorchOps.lstm_cell, args), name

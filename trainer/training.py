@@ -285,6 +285,5 @@ def finetune(
         loss = support_loss(model, fast, support)
         opt.zero_grad()
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(fast.values(), 10.0)
-        opt.step()
+        _clip_and_step(list(fast.values()), opt, 10.0)  # an inf gradient must not become NaN
     return {n: p.detach() for n, p in fast.items()}
