@@ -40,6 +40,7 @@ class Settings(BaseSettings):
     auto_migrate: bool = True  # apply Alembic migrations at start-up
     cache_size: int = 4096  # drivers whose adapted weights stay in memory (LRU)
     cache_ttl_s: float = 30.0  # re-check the database after this long (several instances)
+    model_refresh_s: float = 10.0  # follow an activation made by another worker or instance
     job_workers: int = 1
     torch_threads: int = 1  # small tensors: one thread per request beats shared threads
     max_body_bytes: int = 64 * 1024 * 1024

@@ -27,6 +27,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         try:
             yield
         finally:
+            if app.state.mf.watcher is not None:
+                app.state.mf.watcher.stop()
             app.state.mf.jobs.shutdown(wait=False)
             app.state.mf.db.dispose()
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 import structlog
 
 from metafollower.artifact import ArtifactError
@@ -37,7 +39,48 @@ def build_state(settings: Settings) -> AppState:
     jobs = JobRunner(db, settings.job_workers)
     if recovered := jobs.recover():
         log.warning("jobs interrupted by a restart marked failed", count=recovered)
-    return AppState(settings=settings, db=db, registry=registry, keys=keys, jobs=jobs)
+    state = AppState(settings=settings, db=db, registry=registry, keys=keys, jobs=jobs)
+    if settings.model_refresh_s > 0:
+        state.watcher = ModelWatcher(db, registry, settings.model_refresh_s)
+        state.watcher.start()
+    return state
+
+
+class ModelWatcher(threading.Thread):
+    """Follows the active model in the database, so that an activation made through one
+    worker or instance reaches every other one within the refresh interval."""
+
+    def __init__(self, db: Database, registry: Registry, every_s: float):
+        super().__init__(name="model-watcher", daemon=True)
+        self.db, self.registry, self.every_s = db, registry, every_s
+        self.stopped = threading.Event()
+
+    def run(self) -> None:
+        while not self.stopped.wait(self.every_s):
+            try:
+                self.check()
+            except Exception as e:  # a failed check leaves the current model serving
+                log.warning("model check failed", error=str(e))
+
+    def check(self) -> None:
+        with self.db.reading() as s:
+            row = store.active_artifact_row(s)
+            if row is None:
+                return
+            version, path = row.version, row.path
+        current = self.registry.active
+        if current is not None and current.version == version:
+            return
+        try:
+            self.registry.activate(ActiveModel.load(path))
+            log.info("model switched by another instance", version=version)
+        except ArtifactError as e:
+            log.error(
+                "active artifact refused; keeping the current model", version=version, error=str(e)
+            )
+
+    def stop(self) -> None:
+        self.stopped.set()
 
 
 def load_model(db: Database, registry: Registry, settings: Settings) -> None:

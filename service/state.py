@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 from service.config import Settings
 from service.db import Database
@@ -19,3 +20,4 @@ class AppState:
     keys: KeyRing
     jobs: JobRunner
     style_cache: StyleCache = field(default_factory=StyleCache)
+    watcher: Any = None  # startup.ModelWatcher, when enabled

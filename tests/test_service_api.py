@@ -409,3 +409,23 @@ def test_retrain_job_trains_registers_and_can_activate(db_url, artifact_dir, tmp
         assert result["readapt"]["drivers"] == 1
         models = c.get("/v1/models", headers=A).json()
         assert len(models) == 2 and models[1]["manifest"]["training"]["data"]["drivers"] == 5
+
+
+def test_an_activation_elsewhere_reaches_this_instance(db_url, artifact_dir, tmp_path) -> None:
+    """Two app instances on one database: the second follows the first's switch."""
+    from service_fixtures import make_settings
+
+    from service.main import create_app
+
+    other = tiny_artifact(tmp_path / "other", seed=3)
+    settings = make_settings(db_url, artifact_dir, tmp_path, model_refresh_s=0.2)
+    with TestClient(create_app(settings)) as one, TestClient(create_app(settings)) as two:
+        version = one.post("/v1/admin/models", headers=ADMIN, json={"path": str(other)}).json()[
+            "version"
+        ]
+        one.post(f"/v1/admin/models/{version}/activate", headers=ADMIN).raise_for_status()
+        for _ in range(100):
+            if two.get("/v1/models/active", headers=A).json()["version"] == version:
+                break
+            time.sleep(0.05)
+        assert two.get("/readyz").json()["model_version"] == version
