@@ -25,6 +25,14 @@ from trainer.training import split_support_query
 DE_USUAL = {"popsize": 15, "maxiter": 60, "polish": True, "tol": 0.01}
 
 
+def fold_artifact_path(work: Path) -> Path:
+    """Where `run` keeps the fold-0 artifact (meta-trained without fold 0's test vehicles)."""
+    path = work / "fold0-artifact"
+    if not (path / "manifest.json").exists():
+        raise FileNotFoundError(f"{path}: run the personalization benchmark first")
+    return path
+
+
 def fold_artifact(train: list[Event], out: Path, *, seed: int, quick: bool) -> Path:
     """Meta-train on the fold's training drivers only (cached by the data hash)."""
     digest = events_hash(train)

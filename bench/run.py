@@ -13,11 +13,11 @@ from typing import Any
 
 import torch
 
-from bench import personalization, serving, storage, training
+from bench import api_personalization, personalization, serving, storage, training
 from bench.common import ROOT
 from trainer.report import machine
 
-SECTIONS = ("personalization", "serving", "training", "storage")
+SECTIONS = ("personalization", "api", "serving", "training", "storage")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -66,6 +66,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if name == "personalization":
             result[name] = personalization.run(
                 events, work=work, seed=args.seed, quick=args.quick, max_drivers=args.drivers
+            )
+        elif name == "api":
+            artifact = personalization.fold_artifact_path(work)
+            result[name] = api_personalization.run(
+                events, artifact=artifact, work=work, seed=args.seed
             )
         elif name == "serving":
             result[name] = {
@@ -124,6 +129,19 @@ def _personalization_rows(p: dict[str, Any]) -> list[Row]:
             "< 1",
             p["mse_ratio_median"] < 1,
         ),
+    ]
+
+
+def _api_rows(a: dict[str, Any]) -> list[Row]:
+    n = len(a["per_driver"])
+    return [
+        (
+            f"via the API, {n} held-out real drivers: query spacing MSE, population → personal",
+            f"{_f(a['population_mse'])} → {_f(a['personalized_mse'])} m² "
+            f"(improved {a['drivers_improved']} of {n}; activated {a['drivers_activated']})",
+            "",
+            None,
+        )
     ]
 
 
@@ -234,6 +252,7 @@ def markdown(r: dict[str, Any]) -> str:
     ]
     builders = {
         "personalization": _personalization_rows,
+        "api": _api_rows,
         "serving": _serving_rows,
         "training": _training_rows,
         "storage": _storage_rows,
