@@ -102,7 +102,7 @@ class CarFollower(nn.Module):
             else:
                 self.b_head.zero_()
 
-    def bind(self, params: dict[str, torch.Tensor] | None = None) -> BoundNet:
+    def bind(self, params: dict[str, Array] | None = None) -> BoundNet:
         """This network as a policy with explicit weights (the module's own when None).
 
         The bound policy reads only `params` and the module's constant buffers, so several

@@ -13,12 +13,11 @@ import math
 import time
 from dataclasses import dataclass
 
-import torch
-
-from metafollower.adapt import AdaptConfig, Params, adapt, delta, support_loss
+from metafollower.adapt import AdaptConfig, Params, adapt, delta
+from metafollower.backend import to_numpy
 from metafollower.events import Event, split_windows
 from metafollower.model import CarFollower
-from metafollower.simulate import Batch
+from metafollower.simulate import Batch, spacing_mse
 
 EVENT_WINDOW = 150  # samples: long events are cut to the length the network was trained on
 
@@ -54,8 +53,9 @@ def windows_batch(events: list[Event], *, min_len: int, cap: int) -> Batch | Non
 
 
 def _loss(model: CarFollower, params: Params, batch: Batch) -> float:
-    with torch.no_grad():
-        return float(support_loss(model, params, batch))
+    """Mean closed-loop spacing MSE, on the NumPy backend (no gradient needed: 3× faster)."""
+    arrays = batch.numpy()
+    return float(spacing_mse(model.bind(to_numpy(params)).run(arrays), arrays).mean())
 
 
 def personalize(
