@@ -22,9 +22,10 @@ def ballistic_step(v: Array, a: Array, dt: float) -> tuple[Array, Array]:
 
     Branch-free: τ = min(dt, v / max(−a, ε)) is dt unless the follower brakes to 0 in the step.
     """
-    tau = (v / (-a).clip(min=1e-6)).clip(max=dt)
+    xp = ops_for(v)
+    tau = xp.at_most(v / xp.at_least(-a, 1e-6), dt)
     a_tau = a * tau
-    return (v + a_tau).clip(min=0.0), tau * (v + 0.5 * a_tau)
+    return xp.at_least(v + a_tau, 0.0), tau * (v + 0.5 * a_tau)
 
 
 class _Ballistic(torch.autograd.Function):
@@ -114,6 +115,18 @@ class TorchOps:
         return x.expand(shape)
 
     @staticmethod
+    def at_least(x: Array, lo: float) -> Array:
+        return x.clamp(min=lo)
+
+    @staticmethod
+    def at_most(x: Array, hi: float) -> Array:
+        return x.clamp(max=hi)
+
+    @staticmethod
+    def limit(x: Array, lo: float, hi: float) -> Array:
+        return x.clamp(lo, hi)
+
+    @staticmethod
     def where(cond: Array, a: Array, b: Array) -> Array:
         return torch.where(cond, a, b)
 
@@ -136,7 +149,21 @@ class NumpyOps:
 
     @staticmethod
     def ballistic(v: Array, a: Array, dt: float, a_min: float, a_max: float) -> tuple[Array, Array]:
-        return ballistic_step(v, a.clip(a_min, a_max), dt)
+        return ballistic_step(v, np.minimum(np.maximum(a, a_min), a_max), dt)
+
+    # ndarray.clip, moveaxis, stack and broadcast_to are Python-level in NumPy and cost
+    # several µs each; a rollout calls them thousands of times, so the plain ufuncs below.
+    @staticmethod
+    def at_least(x: Array, lo: float) -> Array:
+        return np.maximum(x, lo)
+
+    @staticmethod
+    def at_most(x: Array, hi: float) -> Array:
+        return np.minimum(x, hi)
+
+    @staticmethod
+    def limit(x: Array, lo: float, hi: float) -> Array:
+        return np.minimum(np.maximum(x, lo), hi)
 
     @staticmethod
     def lstm_cell(xh: Array, c: Array, w: Array, b: Array) -> tuple[Array, Array]:
@@ -164,7 +191,12 @@ class NumpyOps:
 
     @staticmethod
     def stack(xs: list[Array], axis: int) -> Array:
-        return np.stack(xs, axis)
+        if axis != -1:
+            return np.stack(xs, axis)
+        out = np.empty((*np.shape(xs[0]), len(xs)), dtype=np.result_type(*xs))
+        for i, x in enumerate(xs):
+            out[..., i] = x
+        return out
 
     @staticmethod
     def cat(xs: list[Array], axis: int) -> Array:
@@ -172,7 +204,7 @@ class NumpyOps:
 
     @staticmethod
     def unbind(x: Array) -> tuple[Array, ...]:
-        return tuple(np.moveaxis(x, -1, 0))
+        return tuple(x[..., i] for i in range(x.shape[-1]))
 
     @staticmethod
     def linear(x: Array, w: Array, b: Array) -> Array:
@@ -180,7 +212,7 @@ class NumpyOps:
 
     @staticmethod
     def broadcast_to(x: Array, shape: tuple[int, ...]) -> Array:
-        return np.broadcast_to(x, shape)
+        return x if x.shape == tuple(shape) else np.broadcast_to(x, shape)
 
     @staticmethod
     def where(cond: Array, a: Array, b: Array) -> Array:

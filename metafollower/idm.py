@@ -68,8 +68,8 @@ def _idm_formula(spacing: Array, speed: Array, dv: Array, params: Array, delta: 
     xp = ops_for(params)
     v0, T, s0, a, b = xp.unbind(params)
     half_inv_sqrt_ab = xp.rsqrt(4.0 * a * b)  # 1 / (2 sqrt(ab))
-    desired_gap = (s0 + speed * xp.addcmul(T, dv, half_inv_sqrt_ab)).clip(min=0.0)
-    gap_ratio = desired_gap / spacing.clip(min=MIN_GAP)
+    desired_gap = xp.at_least(s0 + speed * xp.addcmul(T, dv, half_inv_sqrt_ab), 0.0)
+    gap_ratio = desired_gap / xp.at_least(spacing, MIN_GAP)
     ratio = speed / v0
     free = (ratio * ratio) * (ratio * ratio) if delta == 4.0 else ratio**delta
     return a * (1.0 - free - gap_ratio * gap_ratio)
@@ -145,9 +145,10 @@ def equilibrium_gap(speed: float, p: IDMParams, delta: float = DEFAULT_DELTA) ->
 
 def ghr_accel(spacing: Array, speed: Array, dv: Array, params: Array) -> Array:
     """GHR acceleration alpha v^m (v_l − v) / s^l; dv = follower − leader, so (v_l − v) = −dv."""
-    alpha, m, ell = ops_for(params).unbind(params)
-    v = speed.clip(min=0.1)
-    gap = spacing.clip(min=MIN_GAP)
+    xp = ops_for(params)
+    alpha, m, ell = xp.unbind(params)
+    v = xp.at_least(speed, 0.1)
+    gap = xp.at_least(spacing, MIN_GAP)
     return alpha * v**m * (-dv) / gap**ell
 
 

@@ -167,7 +167,7 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
                 xp.broadcast_to(v, shape),
                 xp.broadcast_to(a, shape),
             )
-        accel_out.append(a.clip(-MAX_DECEL, MAX_ACCEL))  # what the follower does
+        accel_out.append(xp.limit(a, -MAX_DECEL, MAX_ACCEL))  # what the follower does
         if p is not None:
             params_out.append(p)
         spacing_out.append(s)

@@ -50,8 +50,14 @@ def _predict(
 
 
 @router.post("/{driver_id}/predict", response_model=PredictOut)
-def predict(driver_id: DriverId, body: History, state: StateDep, fleet: FleetDep) -> PredictOut:
-    """The driver's acceleration now, from its recent history (newest last)."""
+async def predict(
+    driver_id: DriverId, body: History, state: StateDep, fleet: FleetDep
+) -> PredictOut:
+    """The driver's acceleration now, from its recent history (newest last).
+
+    Runs on the event loop: one history costs about a millisecond (at most 150 steps), less
+    than handing it to a worker thread and back; a cache miss is one indexed query.
+    """
     return _predict(state, fleet.id, driver_id, [body])[0]
 
 
