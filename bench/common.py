@@ -92,3 +92,19 @@ def load(
         "requests_per_s": len(latencies) / wall,
         "latency_ms": stats(latencies),
     }
+
+
+def dispatch_overhead_us() -> dict[str, float]:
+    """The cost of one tiny torch and NumPy operation now: how fast this (shared, virtual)
+    machine runs at the time of measurement. Most figures here scale with it."""
+    import timeit
+
+    import torch
+
+    a, b = torch.randn(64), torch.randn(64)
+    x, y = np.random.randn(64), np.random.randn(64)
+    n = 20000
+    return {
+        "torch_add_us": min(timeit.repeat(lambda: a + b, number=n, repeat=3)) / n * 1e6,
+        "numpy_add_us": min(timeit.repeat(lambda: x + y, number=n, repeat=3)) / n * 1e6,
+    }

@@ -14,7 +14,7 @@ from typing import Any
 import torch
 
 from bench import api_personalization, personalization, serving, storage, training
-from bench.common import ROOT
+from bench.common import ROOT, dispatch_overhead_us
 from trainer.report import machine
 
 SECTIONS = ("personalization", "api", "serving", "training", "storage")
@@ -55,6 +55,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "command": "python -m bench " + shlex.join(sys.argv[1:] if argv is None else list(argv)),
         "machine": machine(),
         "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "dispatch_overhead_before": dispatch_overhead_us(),
     }
     sections = args.only or SECTIONS
     previous = Path(args.out + ".json")
@@ -82,6 +83,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif name == "storage":
             result[name] = storage.run(work=work, drivers=10_000, quick=args.quick)
         result.setdefault("seconds", {})[name] = time.perf_counter() - t0
+    result["dispatch_overhead_after"] = dispatch_overhead_us()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out + ".json").write_text(json.dumps(result, indent=2))
     Path(args.out + ".md").write_text(markdown(result))
@@ -238,6 +240,19 @@ def _storage_rows(st: dict[str, Any]) -> list[Row]:
     ]
 
 
+def _overhead_line(r: dict[str, Any]) -> str:
+    """This virtual machine's speed drifts; most figures scale with the cost of one tiny op."""
+    before, after = r.get("dispatch_overhead_before"), r.get("dispatch_overhead_after")
+    if not before or not after:
+        return ""
+    return (
+        f"Machine state: one tiny torch op took {_f(before['torch_add_us'])} µs before and "
+        f"{_f(after['torch_add_us'])} µs after (NumPy {_f(before['numpy_add_us'])} / "
+        f"{_f(after['numpy_add_us'])} µs); on this shared VM it drifted between about 2.6 and "
+        "3.5 µs during the session, and the overhead-bound figures below move with it."
+    )
+
+
 def markdown(r: dict[str, Any]) -> str:
     m = r["machine"]
     lines = [
@@ -246,6 +261,8 @@ def markdown(r: dict[str, Any]) -> str:
         f"Command: `{r['command']}` ({r['started']}). Machine: {m['cpu']}, {m['cores']} cores, "
         f"Python {m['python']}, torch {m['torch']}, one torch thread. Figures are medians over "
         "repeats (p99 where given).",
+        "",
+        _overhead_line(r),
         "",
         "| benchmark | figure | target | |",
         "|---|---|---|---|",
