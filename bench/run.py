@@ -83,6 +83,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         elif name == "storage":
             result[name] = storage.run(work=work, drivers=10_000, quick=args.quick)
         result.setdefault("seconds", {})[name] = time.perf_counter() - t0
+        result.setdefault("sections", {})[name] = {
+            "command": result["command"],
+            "started": result["started"],
+        }
     result["dispatch_overhead_after"] = dispatch_overhead_us()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out + ".json").write_text(json.dumps(result, indent=2))
@@ -255,10 +259,14 @@ def _overhead_line(r: dict[str, Any]) -> str:
 
 def markdown(r: dict[str, Any]) -> str:
     m = r["machine"]
+    runs = sorted(
+        {(s["command"], s["started"]) for s in r.get("sections", {}).values()}, key=lambda x: x[1]
+    )
+    commands = "; ".join(f"`{c}` ({t})" for c, t in runs) or f"`{r['command']}` ({r['started']})"
     lines = [
         "# MetaFollower benchmarks",
         "",
-        f"Command: `{r['command']}` ({r['started']}). Machine: {m['cpu']}, {m['cores']} cores, "
+        f"Command: {commands}. Machine: {m['cpu']}, {m['cores']} cores, "
         f"Python {m['python']}, torch {m['torch']}, one torch thread. Figures are medians over "
         "repeats (p99 where given).",
         "",
