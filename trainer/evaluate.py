@@ -63,7 +63,7 @@ FAMILIES = {
     "classical": ("ghr", "idm", "idm_per_driver", "lstm_scratch"),
     "lstm": ("lstm_finetune", "lstm_maml"),
     "lstm_idm": ("lstm_idm_finetune", "metafollower"),
-}
+}  # a network family's two rows: (pre-train + fine-tune, MAML)
 
 
 @dataclass(frozen=True)
@@ -151,137 +151,146 @@ def _net_score(model: CarFollower, params: dict[str, torch.Tensor], query: Batch
         return _score(functional_call(model, params, (query,)), query)
 
 
+@dataclass
+class _Job:
+    """What one job's model families share: the split's tensors and the result records."""
+
+    split: Split
+    config: EvalConfig
+    seed: int
+    train_events: list[Event]
+    pool: Batch
+    test: dict[str, tuple[Batch, Batch]]  # driver → (support, query)
+    results: dict[str, list[DriverResult]] = field(default_factory=dict)
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def record(self, name: str, driver: str, scores: Scores, seconds: float) -> None:
+        ids = [e.event_id for e in split_support_query(self.split.test[driver])[1]]
+        spacing, speed, collided = scores
+        self.results.setdefault(name, []).append(
+            DriverResult(driver, ids, spacing, speed, collided, seconds)
+        )
+
+
 def run_job(
     split: Split, family: str, config: EvalConfig, seed: int, progress: bool = False
 ) -> dict[str, Any]:
     """Train and score one family of models on one split; returns per-driver results."""
     torch.manual_seed(seed)
-    tc = config.train
-    warmup = tc.history
     train_events = [e for evs in split.train.values() for e in evs]
-    pool = Batch.from_events(train_events)
     test = {
-        d: tuple(Batch.from_events(part) for part in split_support_query(evs))
-        for d, evs in split.test.items()
+        d: (Batch.from_events(support), Batch.from_events(query))
+        for d, (support, query) in ((d, split_support_query(evs)) for d, evs in split.test.items())
     }
-    results: dict[str, list[DriverResult]] = {}
-    info: dict[str, Any] = {}
-
-    def record(name: str, driver: str, scores: Scores, seconds: float) -> None:
-        ids = [e.event_id for e in split_support_query(split.test[driver])[1]]
-        spacing, speed, collided = scores
-        results.setdefault(name, []).append(
-            DriverResult(driver, ids, spacing, speed, collided, seconds)
-        )
-
+    job = _Job(split, config, seed, train_events, Batch.from_events(train_events), test)
     started = time.perf_counter()
-    if family in ("classical", "lstm_idm"):
-        idm_pooled = calibrate("idm", pool, warmup=warmup, seed=seed, config=config.pooled_de)
-        info["idm_params"] = idm_pooled.params
     if family == "classical":
-        ghr_pooled = calibrate("ghr", pool, warmup=warmup, seed=seed, config=config.pooled_de)
-        info["ghr_params"] = ghr_pooled.params
-        for driver, (support, query) in test.items():
-            record(
-                "ghr", driver, _score(rollout(ghr_pooled.law(), query, warmup=warmup), query), 0.0
-            )
-            record(
-                "idm", driver, _score(rollout(idm_pooled.law(), query, warmup=warmup), query), 0.0
-            )
-            t0 = time.perf_counter()
-            own = calibrate(
-                "idm",
-                _latest(support, config.driver_de.max_events),
-                warmup=warmup,
-                seed=seed,
-                config=config.driver_de,
-            )
-            seconds = time.perf_counter() - t0
-            record(
-                "idm_per_driver",
-                driver,
-                _score(rollout(own.law(), query, warmup=warmup), query),
-                seconds,
-            )
-            t0 = time.perf_counter()
-            scratch = build_model("lstm", train_events, tc, init_idm=None, seed=seed)
-            pretrain(
-                scratch,
-                _latest(support, tc.adapt.max_events),
-                tc,
-                seed=seed,
-                iters=tc.scratch_iters,
-                lr=tc.scratch_lr,
-            )
-            seconds = time.perf_counter() - t0
-            record(
-                "lstm_scratch",
-                driver,
-                _net_score(scratch, dict(scratch.named_parameters()), query),
-                seconds,
-            )
+        _classical(job)
     else:
-        kind: ModelKind = "lstm" if family == "lstm" else "lstm_idm"
-        init = IDMParams(**info["idm_params"]) if kind == "lstm_idm" else None
-        model = build_model(kind, train_events, tc, init_idm=init, seed=seed)
-        t0 = time.perf_counter()
-        pre_losses = pretrain(
-            model, pool, tc, seed=seed, progress=progress, label=f"pre-train {kind}"
-        )
-        info["pretrain_seconds"] = time.perf_counter() - t0
-        info["pretrain_final_loss"] = float(np.mean(pre_losses[-20:])) if pre_losses else None
-        pretrained = {n: p.detach().clone() for n, p in model.named_parameters()}
-        finetuned_name, maml_name = FAMILIES[family]
-        for driver, (support, query) in test.items():
-            t0 = time.perf_counter()
-            fast = finetune(
-                model,
-                pretrained,
-                _latest(support, tc.adapt.max_events),
-                steps=tc.finetune_steps,
-                lr=tc.finetune_lr,
-            )
-            record(finetuned_name, driver, _net_score(model, fast, query), time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        rates = InnerRates(model, tc.adapt) if tc.adapt.learned_lr else None
-        train_tasks, val_tasks = split_validation(
-            make_tasks(split.train), share=tc.validation_share, seed=seed
-        )
-        history = meta_train(
-            model,
-            train_tasks,
-            tc,
-            seed=seed,
-            progress=progress,
-            label=f"MAML {kind}",
-            rates=rates,
-            validation=val_tasks,
-        )
-        info["meta_validation"] = history["validation"]
-        info["meta_best_iteration"] = history.get("best_iteration")
-        inner_lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
-        info["meta_seconds"] = time.perf_counter() - t0
-        info["meta_query_loss_first_last"] = (
-            [history["query_loss"][0], float(np.mean(history["query_loss"][-5:]))]
-            if history["query_loss"]
-            else None
-        )
-        meta_init = {n: p.detach().clone() for n, p in model.named_parameters()}
-        activated = 0
-        for driver, (_, query) in test.items():
-            support_events = split_support_query(split.test[driver])[0]
-            outcome = personalize(model, meta_init, support_events, tc.adapt, inner_lrs=inner_lrs)
-            activated += outcome.activated
-            record(maml_name, driver, _net_score(model, outcome.params, query), outcome.duration_s)
-        info["deltas_activated"] = f"{activated}/{len(test)}"
-    info["seconds"] = time.perf_counter() - started
+        _network(job, "lstm" if family == "lstm" else "lstm_idm", progress=progress)
+    job.info["seconds"] = time.perf_counter() - started
     return {
         "fold": split.fold,
         "seed": seed,
         "family": family,
-        "info": info,
-        "results": {name: [asdict(r) for r in rs] for name, rs in results.items()},
+        "info": job.info,
+        "results": {name: [asdict(r) for r in rs] for name, rs in job.results.items()},
     }
+
+
+def _classical(job: _Job) -> None:
+    """GHR and IDM pooled over the training drivers; IDM per driver; LSTM from scratch."""
+    tc, warmup = job.config.train, job.config.train.history
+    idm = calibrate("idm", job.pool, warmup=warmup, seed=job.seed, config=job.config.pooled_de)
+    ghr = calibrate("ghr", job.pool, warmup=warmup, seed=job.seed, config=job.config.pooled_de)
+    job.info.update(idm_params=idm.params, ghr_params=ghr.params)
+    for driver, (support, query) in job.test.items():
+        job.record("ghr", driver, _score(rollout(ghr.law(), query, warmup=warmup), query), 0.0)
+        job.record("idm", driver, _score(rollout(idm.law(), query, warmup=warmup), query), 0.0)
+        t0 = time.perf_counter()
+        de = job.config.driver_de
+        own = calibrate(
+            "idm", _latest(support, de.max_events), warmup=warmup, seed=job.seed, config=de
+        )
+        seconds = time.perf_counter() - t0
+        job.record(
+            "idm_per_driver",
+            driver,
+            _score(rollout(own.law(), query, warmup=warmup), query),
+            seconds,
+        )
+        t0 = time.perf_counter()
+        scratch = build_model("lstm", job.train_events, tc, init_idm=None, seed=job.seed)
+        pretrain(
+            scratch,
+            _latest(support, tc.adapt.max_events),
+            tc,
+            seed=job.seed,
+            iters=tc.scratch_iters,
+            lr=tc.scratch_lr,
+        )
+        seconds = time.perf_counter() - t0
+        job.record(
+            "lstm_scratch",
+            driver,
+            _net_score(scratch, dict(scratch.named_parameters()), query),
+            seconds,
+        )
+
+
+def _network(job: _Job, kind: ModelKind, *, progress: bool) -> None:
+    """One network kind: pre-train, fine-tune per test driver; then MAML and personalise."""
+    tc, seed = job.config.train, job.seed
+    init = None
+    if kind == "lstm_idm":  # the IDM head starts from the pooled calibration
+        idm = calibrate("idm", job.pool, warmup=tc.history, seed=seed, config=job.config.pooled_de)
+        job.info["idm_params"] = idm.params
+        init = IDMParams(**idm.params)
+    model = build_model(kind, job.train_events, tc, init_idm=init, seed=seed)
+    t0 = time.perf_counter()
+    losses = pretrain(model, job.pool, tc, seed=seed, progress=progress, label=f"pre-train {kind}")
+    job.info["pretrain_seconds"] = time.perf_counter() - t0
+    job.info["pretrain_final_loss"] = float(np.mean(losses[-20:])) if losses else None
+    pretrained = {n: p.detach().clone() for n, p in model.named_parameters()}
+    finetuned_name, maml_name = FAMILIES[kind]
+    for driver, (support, query) in job.test.items():
+        t0 = time.perf_counter()
+        fast = finetune(
+            model,
+            pretrained,
+            _latest(support, tc.adapt.max_events),
+            steps=tc.finetune_steps,
+            lr=tc.finetune_lr,
+        )
+        job.record(finetuned_name, driver, _net_score(model, fast, query), time.perf_counter() - t0)
+
+    t0 = time.perf_counter()
+    rates = InnerRates(model, tc.adapt) if tc.adapt.learned_lr else None
+    train_tasks, val_tasks = split_validation(
+        make_tasks(job.split.train), share=tc.validation_share, seed=seed
+    )
+    history = meta_train(
+        model,
+        train_tasks,
+        tc,
+        seed=seed,
+        progress=progress,
+        label=f"MAML {kind}",
+        rates=rates,
+        validation=val_tasks,
+    )
+    job.info["meta_seconds"] = time.perf_counter() - t0
+    job.info["meta_validation"] = history["validation"]
+    job.info["meta_best_iteration"] = history.get("best_iteration")
+    inner_lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
+    meta_init = {n: p.detach().clone() for n, p in model.named_parameters()}
+    activated = 0
+    for driver, (_, query) in job.test.items():
+        support_events = split_support_query(job.split.test[driver])[0]
+        outcome = personalize(model, meta_init, support_events, tc.adapt, inner_lrs=inner_lrs)
+        activated += outcome.activated
+        job.record(maml_name, driver, _net_score(model, outcome.params, query), outcome.duration_s)
+    job.info["deltas_activated"] = f"{activated}/{len(job.test)}"
 
 
 def _latest(batch: Batch, n: int) -> Batch:
