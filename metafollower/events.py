@@ -243,10 +243,10 @@ def write_events(events: Sequence[Event], path: str | Path) -> None:
     if path.suffix == ".parquet":
         df.to_parquet(tmp, index=False)
     else:
-        compression = "gzip" if path.suffix == ".gz" else None
         # t as text: the %.6g used for the measurements would round long time stamps
         df["t"] = np.char.mod("%.4f", df["t"].to_numpy(dtype=np.float64))
-        df.to_csv(tmp, index=False, float_format="%.6g", compression=compression)
+        gzipped = path.suffix == ".gz"
+        df.to_csv(tmp, index=False, float_format="%.6g", compression="gzip" if gzipped else None)
     tmp.replace(path)
 
 

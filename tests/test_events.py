@@ -123,3 +123,14 @@ def test_malformed_csv(tmp_path) -> None:
     path.write_bytes(b"\x00\xff\xfe garbage")
     with pytest.raises(EventsError, match=str(path)):
         read_events(path)
+
+
+def test_gzip_and_parquet_files(tmp_path, synthetic_events) -> None:
+    for name in ("ev.csv.gz", "ev.parquet"):
+        path = tmp_path / name
+        write_events(synthetic_events[:3], path)
+        back = read_events(path)
+        assert [e.event_id for e in back] == [e.event_id for e in synthetic_events[:3]]
+        np.testing.assert_allclose(
+            back[2].leader_speed, synthetic_events[2].leader_speed, rtol=1e-5
+        )
