@@ -5,7 +5,8 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PYTHONUNBUFFERED=1 \
     PIP_NO_CACHE_DIR=1 \
     METAFOLLOWER_DATABASE_URL=sqlite:////data/metafollower.db \
-    METAFOLLOWER_ARTIFACT_DIR=/data/artifacts
+    METAFOLLOWER_ARTIFACT_DIR=/data/artifacts \
+    NUMBA_CACHE_DIR=/app/.numba-cache
 
 WORKDIR /app
 # CPU wheel index: the default PyPI torch wheel is a multi-GB CUDA build.
@@ -15,11 +16,12 @@ COPY metafollower ./metafollower
 COPY trainer ./trainer
 COPY service ./service
 COPY migrations ./migrations
-RUN pip install -e ".[postgres]"
+RUN pip install -e ".[postgres]" \
+    && python -c "from metafollower.kernel import warm_up; warm_up()"
 
 RUN useradd --system --uid 10001 --home-dir /app metafollower \
     && mkdir -p /data \
-    && chown metafollower /data
+    && chown -R metafollower /data /app/.numba-cache
 USER metafollower
 VOLUME ["/data"]
 EXPOSE 8000

@@ -194,6 +194,16 @@ def _serving_rows(s: dict[str, Any]) -> list[Row]:
                 met,
             )
         )
+    if torch_eager := ip["rollout"].get("batch_1024_torch"):  # the training path, for scale
+        lat, sps = torch_eager["latency_ms"]["median"], torch_eager["follower_steps_per_s"]
+        rows.append(
+            (
+                "rollout 1024 × 150 on torch's eager loop (training path)",
+                f"{_f(lat)} ms, {_f(sps, 0)} follower-steps/s",
+                "",
+                None,
+            )
+        )
     h = s["http"]["rollout"]["latency_ms"]
     rows.append(("HTTP rollout, 150 steps", f"{_f(h['median'])} ms (p99 {_f(h['p99'])})", "", None))
     return rows

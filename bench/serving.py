@@ -54,11 +54,15 @@ def in_process(*, quick: bool) -> dict[str, Any]:
             "histories_per_s": batch / float(np.median(times)),
         }
     events = [_event(i) for i in range(1024)]
-    for batch in (1, 64, 1024):
+    # Serving runs the compiled loop (NumPy weights); torch's eager loop, what training
+    # runs, is timed beside it at the largest batch.
+    cases = [(n, "compiled") for n in (1, 64, 1024)] + [(1024, "torch")]
+    for batch, path in cases:
         b = Batch.from_events(events[:batch])
-        if batch <= inference.NUMPY_MAX_BATCH:  # as serving does
+        net = art.model.bind(weights.arrays if path == "compiled" else weights.tensors)
+        if path == "compiled":
             b = b.numpy()
-        net = art.model.bind(weights.for_batch(batch))
+            net.run(b)  # compiled on first use (cached on disk afterwards)
 
         def run(b: Batch = b, net=net) -> None:
             with torch.no_grad():
@@ -66,7 +70,8 @@ def in_process(*, quick: bool) -> dict[str, Any]:
 
         times = repeat(run, n=10 if quick or batch == 1024 else 50)
         steps = batch * (b.steps - art.config.history + 1)
-        out["rollout"][f"batch_{batch}"] = {
+        key = f"batch_{batch}" if path == "compiled" else f"batch_{batch}_torch"
+        out["rollout"][key] = {
             "latency_ms": stats(times),
             "follower_steps_per_s": steps / float(np.median(times)),
             "steps": b.steps,

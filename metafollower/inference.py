@@ -2,17 +2,15 @@
 
 Both bind a driver's weights to the network explicitly (thread-safe: the module itself is
 never modified), and the rollout is the trainer's closed-loop simulator. Small batches run
-on NumPy, large ones on torch (see `backend`): the same code, whichever is faster.
+through the compiled loop of `kernel` (NumPy weights), the same numbers as torch's.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
-import torch
 
 from metafollower.adapt import Params
 from metafollower.backend import to_numpy
@@ -22,7 +20,6 @@ from metafollower.simulate import Batch, Rollout
 # A history longer than this is cut to its newest samples: in training the LSTM state never
 # ran longer than one event (15 s at 10 Hz).
 MAX_HISTORY = 150
-NUMPY_MAX_BATCH = 32  # up to this many events per call NumPy's lower overhead wins
 
 
 @dataclass(frozen=True)
@@ -35,9 +32,6 @@ class Weights:
     @classmethod
     def of(cls, params: Params) -> Weights:
         return cls(params, to_numpy(params))
-
-    def for_batch(self, size: int) -> dict[str, Any]:
-        return dict(self.arrays) if size <= NUMPY_MAX_BATCH else dict(self.tensors)
 
 
 @dataclass
@@ -82,40 +76,22 @@ def predict(
     groups: dict[int, list[int]] = {}
     for i, h in enumerate(histories):
         groups.setdefault(window_length(len(h), model.config.history), []).append(i)
-    with torch.no_grad():
-        for n, idx in groups.items():
-            chosen = [histories[i] for i in idx]
-            s = _stack([h.spacing for h in chosen], n)
-            batch = Batch(
-                s,
-                _stack([h.follower_speed for h in chosen], n),
-                _stack([h.leader_speed for h in chosen], n),
-                np.zeros_like(s),
-                np.ones_like(s, dtype=bool),
-                dt,
-            )
-            params = weights.for_batch(len(chosen))
-            if len(chosen) > NUMPY_MAX_BATCH:
-                batch = _as_torch(batch)
-            a, p = model.bind(params).run(batch, observed=True)
-            accel[idx] = np.asarray(a[:, -1], dtype=np.float64)
-            if idm is not None and p is not None:
-                idm[idx] = np.asarray(p[:, -1], dtype=np.float64)
-    return accel, idm
-
-
-def _as_torch(batch: Batch) -> Batch:
-    s, v, vl, a, m = (
-        torch.from_numpy(np.ascontiguousarray(x))
-        for x in (
-            batch.spacing,
-            batch.follower_speed,
-            batch.leader_speed,
-            batch.follower_accel,
-            batch.mask,
+    for n, idx in groups.items():
+        chosen = [histories[i] for i in idx]
+        s = _stack([h.spacing for h in chosen], n)
+        batch = Batch(
+            s,
+            _stack([h.follower_speed for h in chosen], n),
+            _stack([h.leader_speed for h in chosen], n),
+            np.zeros_like(s),
+            np.ones_like(s, dtype=bool),
+            dt,
         )
-    )
-    return Batch(s, v, vl, a, m, batch.dt)
+        a, p = model.bind(weights.arrays).run(batch, observed=True)
+        accel[idx] = np.asarray(a[:, -1], dtype=np.float64)
+        if idm is not None and p is not None:
+            idm[idx] = np.asarray(p[:, -1], dtype=np.float64)
+    return accel, idm
 
 
 def rollout(
@@ -166,5 +142,5 @@ def rollout(
         np.ones((1, T), bool),
         dt,
     )
-    result = model.bind(weights.for_batch(1)).run(batch, warmup=w)
+    result = model.bind(weights.arrays).run(batch, warmup=w)
     return result, start

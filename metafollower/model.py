@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from metafollower import kernel
 from metafollower.backend import Array, NumpyOps, ops_for
 from metafollower.idm import (
     DEFAULT_DELTA,
@@ -31,7 +32,7 @@ from metafollower.idm import (
     idm_accel,
     unsquash,
 )
-from metafollower.simulate import Batch, rollout
+from metafollower.simulate import MAX_ACCEL, MAX_DECEL, Batch, Rollout, rollout
 
 ModelKind = Literal["lstm", "lstm_idm"]
 N_FEATURES = 3  # spacing, follower speed, Δv (follower − leader)
@@ -164,9 +165,52 @@ class BoundNet:
         return idm_accel(spacing, speed, dv, params, self.config.delta), (h, c), params
 
     def run(self, batch: Batch, *, observed: bool = False, warmup: int | None = None) -> Any:
+        warmup = self.config.history if warmup is None else warmup
+        if self.ops is NumpyOps:  # no gradients wanted: the compiled loop (same numbers)
+            return self._compiled(batch, observed=observed, warmup=warmup)
         if observed:
             return self._observed(batch)
-        return rollout(self, batch, warmup=self.config.history if warmup is None else warmup)
+        return rollout(self, batch, warmup=warmup)
+
+    def kernel_net(self) -> kernel.Net:
+        kind = kernel.KIND_LSTM_IDM if self.config.kind == "lstm_idm" else kernel.KIND_LSTM
+
+        def f32(x: Array) -> np.ndarray:
+            return np.ascontiguousarray(x, dtype=np.float32)
+
+        return kernel.Net(
+            f32(self.w_gates), f32(self.b_gates), f32(self.w_head), f32(self.b_head),
+            f32(self.feat_shift), f32(self.feat_scale), f32(self.bound_lo), f32(self.bound_span),
+            kind, float(self.config.delta), float(self.config.accel_limit),
+        )  # fmt: skip
+
+    def _compiled(self, batch: Batch, *, observed: bool, warmup: int) -> Any:
+        """`run` on NumPy arrays of any batch shape [*, T], through `kernel`."""
+        shape, T = batch.shape, batch.steps
+        flat = [np.reshape(x, (-1, T)) for x in
+                (batch.spacing, batch.follower_speed, batch.leader_speed, batch.mask)]  # fmt: skip
+        net = self.kernel_net()
+        P = self.config.head_size
+
+        def params_of(p: np.ndarray | None) -> np.ndarray | None:
+            return None if p is None else p.reshape(*shape, T, P)
+
+        if observed:
+            a, p = kernel.observed(net, *flat[:3])
+            return a.reshape(*shape, T), params_of(p)
+        if not 1 <= warmup < T:
+            raise ValueError(f"warmup {warmup} must be in [1, {T - 1}] for events of {T} samples")
+        limits = kernel.Limits(float(batch.dt), -MAX_DECEL, MAX_ACCEL)
+        s, v, a, p, hit = kernel.rollout(net, limits, *flat, warmup=warmup)
+        return Rollout(
+            s.reshape(*shape, T),
+            v.reshape(*shape, T),
+            a.reshape(*shape, T),
+            params_of(p),
+            (hit >= 0).reshape(shape),
+            hit.reshape(shape),
+            warmup,
+        )
 
     def _observed(self, batch: Batch) -> tuple[Array, Array | None]:
         carry = self.initial_carry(batch.shape)

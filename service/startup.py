@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import threading
+import time
 
 import structlog
 
+from metafollower import kernel
 from metafollower.artifact import ArtifactError
 from service import store
 from service.config import Settings
@@ -36,6 +38,9 @@ def build_state(settings: Settings) -> AppState:
         log.info("no METAFOLLOWER_ADMIN_KEY: the admin API is disabled")
     registry = Registry(DriverCache(settings.cache_size, settings.cache_ttl_s))
     load_model(db, registry, settings)
+    started = time.perf_counter()
+    kernel.warm_up()  # compiled once per machine (Numba's disk cache), loaded in ~1 s after
+    log.info("serving kernels ready", seconds=round(time.perf_counter() - started, 2))
     jobs = JobRunner(db, settings.job_workers)
     if recovered := jobs.recover():
         log.warning("jobs interrupted by a restart marked failed", count=recovered)

@@ -1,0 +1,227 @@
+"""The network's closed loop compiled with Numba: the serving path (no gradients).
+
+The same computation as `BoundNet` + `simulate.rollout` (tests hold the two to a named
+tolerance), written as one loop per event: a step costs about a microsecond instead of the
+few dozen array operations (each a few µs of dispatch) of the generic code. Training and
+adaptation stay on torch, which has the gradients.
+
+Arrays are float32 (masks bool); one weight set serves the whole batch [B, T].
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+from metafollower.idm import MIN_GAP
+
+KIND_LSTM_IDM = 0
+KIND_LSTM = 1
+PARALLEL_MIN_BATCH = 64  # below this one thread wins (starting the pool costs ~10 µs)
+
+# Numba's default thread pool must not be entered by two threads at once; the serial
+# kernel (every small batch, so every request) needs no lock and lets go of the GIL.
+_parallel_lock = threading.Lock()
+
+
+class Net(NamedTuple):
+    """One weight set and the constants of the network, as Numba reads them."""
+
+    w: np.ndarray  # [3 + H, 4H], gates i, f, o, g
+    b: np.ndarray  # [4H]
+    wh: np.ndarray  # [H, P]
+    bh: np.ndarray  # [P]
+    shift: np.ndarray  # [3]: x_norm = x * scale + shift
+    scale: np.ndarray  # [3]
+    lo: np.ndarray  # [5] IDM bounds: lo + span * sigmoid(raw)
+    span: np.ndarray  # [5]
+    kind: int  # KIND_LSTM_IDM or KIND_LSTM
+    delta: float  # IDM acceleration exponent
+    accel_limit: float  # "lstm" output bound
+
+
+class Limits(NamedTuple):
+    dt: float
+    a_min: float
+    a_max: float
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _sigmoid(x):
+    return 1.0 / (1.0 + math.exp(-x))
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _net_step(net, s, v, vl, h, c, z, raw, p_out):
+    """One network step of one event: h, c updated in place, p_out [P] the IDM parameters."""
+    H = h.shape[0]
+    w = net.w
+    dv = v - vl
+    x0 = s * net.scale[0] + net.shift[0]
+    x1 = v * net.scale[1] + net.shift[1]
+    x2 = dv * net.scale[2] + net.shift[2]
+    for j in range(4 * H):  # z = [x, h] @ w + b
+        z[j] = net.b[j] + x0 * w[0, j] + x1 * w[1, j] + x2 * w[2, j]
+    for k in range(H):
+        hk = h[k]
+        for j in range(4 * H):
+            z[j] += hk * w[3 + k, j]
+    for k in range(H):
+        c[k] = _sigmoid(z[H + k]) * c[k] + _sigmoid(z[k]) * math.tanh(z[3 * H + k])
+        h[k] = _sigmoid(z[2 * H + k]) * math.tanh(c[k])
+    raw[:] = net.bh
+    for k in range(H):
+        hk = h[k]
+        for j in range(raw.shape[0]):
+            raw[j] += hk * net.wh[k, j]
+    if net.kind == KIND_LSTM:
+        return net.accel_limit * math.tanh(raw[0])
+    for j in range(5):
+        p_out[j] = net.lo[j] + net.span[j] * _sigmoid(raw[j])
+    v0, T, s0, a, b = p_out[0], p_out[1], p_out[2], p_out[3], p_out[4]
+    desired = max(s0 + v * (T + dv / math.sqrt(4.0 * a * b)), 0.0)
+    gap_ratio = desired / max(s, MIN_GAP)
+    ratio = v / v0
+    free = (ratio * ratio) * (ratio * ratio) if net.delta == 4.0 else ratio**net.delta
+    return a * (1.0 - free - gap_ratio * gap_ratio)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _scratch(net):
+    H = net.b.shape[0] // 4
+    h = np.zeros(H, np.float32)
+    c = np.zeros(H, np.float32)
+    return h, c, np.empty(4 * H, np.float32), np.empty(net.bh.shape[0], np.float32)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a, out_p, hit):
+    """Event i: the observed warm-up, then the closed loop; a collision freezes the event."""
+    T = obs_s.shape[1]
+    h, c, z, raw = _scratch(net)
+    for t in range(warmup - 1):  # memory from the observed states
+        out_a[i, t] = _net_step(
+            net, obs_s[i, t], obs_v[i, t], obs_vl[i, t], h, c, z, raw, out_p[i, t]
+        )
+        out_s[i, t] = obs_s[i, t]
+        out_v[i, t] = obs_v[i, t]
+    s = obs_s[i, warmup - 1]
+    v = obs_v[i, warmup - 1]
+    hit[i] = -1
+    for t in range(warmup - 1, T):
+        a = _net_step(net, s, v, obs_vl[i, t], h, c, z, raw, out_p[i, t])
+        a = min(max(a, lim.a_min), lim.a_max)
+        out_a[i, t] = a
+        if hit[i] < 0 and s < 0.0 and mask[i, t]:
+            hit[i] = t
+        if hit[i] >= 0:  # collided: spacing 0, speed frozen at its value then
+            out_s[i, t] = 0.0
+            out_v[i, t] = out_v[i, hit[i]] if t > hit[i] else v
+        else:
+            out_s[i, t] = s
+            out_v[i, t] = v
+        if t < T - 1:  # ballistic; a follower braking to standstill stops within the step
+            tau = min(v / max(-a, 1e-6), lim.dt)
+            a_tau = a * tau
+            dx = tau * (v + 0.5 * a_tau)
+            v = max(v + a_tau, 0.0)
+            s = s + 0.5 * lim.dt * (obs_vl[i, t + 1] + obs_vl[i, t]) - dx
+
+
+@njit(cache=True, fastmath=True, nogil=True)
+def _rollout_serial(net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a, out_p, hit):
+    for i in range(obs_s.shape[0]):
+        _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a, out_p, hit)
+
+
+@njit(cache=True, fastmath=True, parallel=True)
+def _rollout_parallel(
+    net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a, out_p, hit
+):
+    for i in prange(obs_s.shape[0]):
+        _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a, out_p, hit)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _observed_event(i, net, obs_s, obs_v, obs_vl, out_a, out_p):
+    h, c, z, raw = _scratch(net)
+    for t in range(obs_s.shape[1]):
+        out_a[i, t] = _net_step(
+            net, obs_s[i, t], obs_v[i, t], obs_vl[i, t], h, c, z, raw, out_p[i, t]
+        )
+
+
+@njit(cache=True, fastmath=True, nogil=True)
+def _observed_serial(net, obs_s, obs_v, obs_vl, out_a, out_p):
+    for i in range(obs_s.shape[0]):
+        _observed_event(i, net, obs_s, obs_v, obs_vl, out_a, out_p)
+
+
+@njit(cache=True, fastmath=True, parallel=True)
+def _observed_parallel(net, obs_s, obs_v, obs_vl, out_a, out_p):
+    for i in prange(obs_s.shape[0]):
+        _observed_event(i, net, obs_s, obs_v, obs_vl, out_a, out_p)
+
+
+def _f32(x: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=np.float32)
+
+
+def _outputs(net: Net, B: int, T: int) -> tuple[np.ndarray, np.ndarray]:
+    P = 5 if net.kind == KIND_LSTM_IDM else 1
+    return np.empty((B, T), np.float32), np.zeros((B, T, P), np.float32)
+
+
+def rollout(
+    net: Net, lim: Limits, spacing, speed, leader_speed, mask, *, warmup: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+    """Closed loop over [B, T]: spacing, speed, acceleration, parameters [B, T, 5] or None
+    (the plain LSTM), and each event's collision step (-1 when none)."""
+    s, v, vl = _f32(spacing), _f32(speed), _f32(leader_speed)
+    B, T = s.shape
+    out_s, out_v = np.empty((B, T), np.float32), np.empty((B, T), np.float32)
+    out_a, out_p = _outputs(net, B, T)
+    hit = np.empty(B, np.int64)
+    args = (net, lim, s, v, vl, np.ascontiguousarray(mask, dtype=np.bool_), warmup)
+    if B >= PARALLEL_MIN_BATCH:
+        with _parallel_lock:
+            _rollout_parallel(*args, out_s, out_v, out_a, out_p, hit)
+    else:
+        _rollout_serial(*args, out_s, out_v, out_a, out_p, hit)
+    return out_s, out_v, out_a, (out_p if net.kind == KIND_LSTM_IDM else None), hit
+
+
+def observed(net: Net, spacing, speed, leader_speed) -> tuple[np.ndarray, np.ndarray | None]:
+    """The network read along observed states [B, T]: accelerations and parameters."""
+    s, v, vl = _f32(spacing), _f32(speed), _f32(leader_speed)
+    out_a, out_p = _outputs(net, *s.shape)
+    if s.shape[0] >= PARALLEL_MIN_BATCH:
+        with _parallel_lock:
+            _observed_parallel(net, s, v, vl, out_a, out_p)
+    else:
+        _observed_serial(net, s, v, vl, out_a, out_p)
+    return out_a, (out_p if net.kind == KIND_LSTM_IDM else None)
+
+
+def warm_up() -> None:
+    """Compile (or load from Numba's on-disk cache) every variant, so no request waits for it."""
+    H = 4
+    net = Net(
+        np.zeros((3 + H, 4 * H), np.float32),
+        np.zeros(4 * H, np.float32),
+        np.zeros((H, 5), np.float32),
+        np.zeros(5, np.float32),
+        *(np.ones(3, np.float32), np.ones(3, np.float32)),
+        *(np.ones(5, np.float32), np.ones(5, np.float32)),
+        KIND_LSTM_IDM,
+        4.0,
+        5.0,
+    )
+    for batch in (1, PARALLEL_MIN_BATCH):
+        x = np.full((batch, 4), 10.0, np.float32)
+        rollout(net, Limits(0.1, -9.0, 5.0), x, x, x, np.ones(x.shape, bool), warmup=2)
+        observed(net, x, x, x)

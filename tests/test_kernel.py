@@ -1,0 +1,127 @@
+"""The compiled serving loop (`kernel`) computes what torch's generic code computes."""
+
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+import torch
+
+from metafollower import kernel
+from metafollower.backend import to_numpy
+from metafollower.inference import History, Weights, predict, rollout
+from metafollower.model import CarFollower, ModelConfig
+from metafollower.simulate import Batch
+
+# float32 on both sides; differences come from operation order only
+SPACING_ATOL_M = 1e-3
+ACCEL_ATOL = 1e-4
+
+
+def _weights(model: CarFollower) -> dict[str, torch.Tensor]:
+    return {n: p.detach() for n, p in model.named_parameters()}
+
+
+def _both(model: CarFollower, batch: Batch, **kw):
+    params = _weights(model)
+    with torch.no_grad():
+        ref = model.bind(params).run(batch, **kw)
+    return ref, model.bind(to_numpy(params)).run(batch.numpy(), **kw)
+
+
+@pytest.mark.parametrize("kind", ["lstm_idm", "lstm"])
+def test_compiled_rollout_matches_torch(kind: str, synthetic_events) -> None:
+    torch.manual_seed(1)
+    model = CarFollower(ModelConfig(kind=kind, hidden=8))  # type: ignore[arg-type]
+    ref, out = _both(model, Batch.from_events(synthetic_events[:6]))
+    np.testing.assert_allclose(out.spacing, ref.spacing.numpy(), atol=SPACING_ATOL_M)
+    np.testing.assert_allclose(out.follower_speed, ref.follower_speed.numpy(), atol=1e-4)
+    np.testing.assert_allclose(out.follower_accel, ref.follower_accel.numpy(), atol=ACCEL_ATOL)
+    if kind == "lstm_idm":
+        np.testing.assert_allclose(out.params, ref.params.numpy(), rtol=1e-4, atol=1e-4)
+    else:
+        assert out.params is None and ref.params is None
+    assert out.collided.tolist() == ref.collided.tolist()
+
+
+def test_compiled_collision_handling_matches_torch(
+    small_model: CarFollower, synthetic_events
+) -> None:
+    ev = synthetic_events[0]
+    ev_crash = type(ev)(
+        **{
+            **ev.__dict__,
+            "leader_speed": np.r_[ev.leader_speed[:20], np.zeros(len(ev) - 20)],
+            "spacing": np.full(len(ev), 3.0),
+        }
+    )
+    ref, out = _both(small_model, Batch.from_events([ev_crash, ev]))
+    assert out.collided.tolist() == ref.collided.tolist() == [True, False]
+    assert out.collision_step.tolist() == ref.collision_step.tolist()
+    np.testing.assert_allclose(out.spacing, ref.spacing.numpy(), atol=SPACING_ATOL_M)
+    np.testing.assert_allclose(out.follower_speed, ref.follower_speed.numpy(), atol=1e-4)
+
+
+def test_compiled_observed_pass_and_batch_shapes_match_torch(
+    small_model: CarFollower, synthetic_events
+) -> None:
+    batch = Batch.from_events(synthetic_events[:6])
+    ref, out = _both(small_model, batch, observed=True)
+    np.testing.assert_allclose(out[0], ref[0].numpy(), atol=ACCEL_ATOL)
+    np.testing.assert_allclose(out[1], ref[1].numpy(), rtol=1e-4, atol=1e-4)
+    stacked = Batch.stack([batch, batch])  # [2, 6, T]: any leading shape
+    ref2, out2 = _both(small_model, stacked)
+    assert out2.spacing.shape == tuple(ref2.spacing.shape)
+    np.testing.assert_allclose(out2.spacing, ref2.spacing.numpy(), atol=SPACING_ATOL_M)
+
+
+def test_parallel_kernel_equals_serial_and_is_safe_from_threads(
+    small_model: CarFollower, synthetic_events
+) -> None:
+    events = (synthetic_events * 2)[: kernel.PARALLEL_MIN_BATCH + 4]
+    big = Batch.from_events(events).numpy()
+    net = small_model.bind(to_numpy(_weights(small_model)))
+    serial = np.concatenate([net.run(big.index(slice(i, i + 8))).spacing for i in range(0, 68, 8)])
+
+    def run(_: int) -> np.ndarray:
+        return net.run(big).spacing
+
+    with ThreadPoolExecutor(4) as pool:
+        results = list(pool.map(run, range(8)))
+    for r in results:
+        np.testing.assert_array_equal(r, results[0])
+    np.testing.assert_allclose(results[0], serial, atol=1e-5)
+
+
+def test_predict_does_not_depend_on_the_other_histories(
+    small_model: CarFollower, synthetic_events
+) -> None:
+    weights = Weights.of(_weights(small_model))
+    histories = [
+        History(e.spacing[:n], e.follower_speed[:n], e.leader_speed[:n])
+        for e, n in zip(synthetic_events * 3, [10, 12, 30] * 72, strict=True)
+    ]
+    alone = [predict(small_model, weights, [h], dt=0.1)[0][0] for h in histories[:6]]
+    together, idm = predict(small_model, weights, histories, dt=0.1)
+    np.testing.assert_allclose(together[:6], alone, atol=ACCEL_ATOL)
+    assert idm is not None and idm.shape == (len(histories), 5)
+    # the last step of the observed pass in torch gives the same answer
+    h = histories[0]
+    b = Batch.from_events([synthetic_events[0]], length=10)
+    with torch.no_grad():
+        a_ref, _ = small_model.bind(_weights(small_model)).run(b, observed=True)
+    assert len(h) == 10
+    assert together[0] == pytest.approx(float(a_ref[0, -1]), abs=ACCEL_ATOL)
+
+
+def test_rollout_starts_from_the_given_state(small_model: CarFollower) -> None:
+    weights = Weights.of(_weights(small_model))
+    result, start = rollout(
+        small_model,
+        weights,
+        leader_speed=[10.0] * 50,
+        dt=0.1,
+        initial_spacing=20.0,
+        initial_speed=10.0,
+    )
+    assert start == small_model.config.history - 1
+    assert result.spacing[0, start] == np.float32(20.0) and result.spacing.shape[-1] == start + 50
