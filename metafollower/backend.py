@@ -1,9 +1,8 @@
-"""The few array operations the model and the simulator need, for torch and for NumPy.
+"""The few array operations the model and the simulator need, with their autograd rules.
 
-The network, IDM and the simulator are written once against these. Training and adaptation
-run on torch (autograd); serving small batches runs the very same code on NumPy, whose
-per-operation overhead is a third of torch's on this kind of CPU (a 150-step rollout of
-one event is a few thousand tiny operations, so overhead is all that counts).
+The network, IDM and the simulator are written once against these, on torch (training and
+adaptation need the gradients). Serving, which needs none, runs the compiled loop of
+`kernel` on NumPy arrays instead; tests hold the two to the same numbers.
 """
 
 from __future__ import annotations
@@ -12,9 +11,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from scipy.special import expit
 
-Array = Any  # torch.Tensor or np.ndarray; the functions below accept either
+Array = Any  # a torch.Tensor here; np.ndarray on the serving side (`kernel`)
 
 
 def ballistic_step(v: Array, a: Array, dt: float) -> tuple[Array, Array]:
@@ -144,98 +142,12 @@ class TorchOps:
         return torch.arange(n)
 
 
-class NumpyOps:
-    name = "numpy"
-
-    @staticmethod
-    def ballistic(v: Array, a: Array, dt: float, a_min: float, a_max: float) -> tuple[Array, Array]:
-        return ballistic_step(v, np.minimum(np.maximum(a, a_min), a_max), dt)
-
-    # ndarray.clip, moveaxis, stack and broadcast_to are Python-level in NumPy and cost
-    # several µs each; a rollout calls them thousands of times, so the plain ufuncs below.
-    @staticmethod
-    def at_least(x: Array, lo: float) -> Array:
-        return np.maximum(x, lo)
-
-    @staticmethod
-    def at_most(x: Array, hi: float) -> Array:
-        return np.minimum(x, hi)
-
-    @staticmethod
-    def limit(x: Array, lo: float, hi: float) -> Array:
-        return np.minimum(np.maximum(x, lo), hi)
-
-    @staticmethod
-    def lstm_cell(xh: Array, c: Array, w: Array, b: Array) -> tuple[Array, Array]:
-        H = c.shape[-1]
-        z = xh @ w + b
-        ifo = expit(z[..., : 3 * H])
-        c_next = ifo[..., H : 2 * H] * c + ifo[..., :H] * np.tanh(z[..., 3 * H :])
-        return ifo[..., 2 * H :] * np.tanh(c_next), c_next
-
-    @staticmethod
-    def sigmoid(x: Array) -> Array:
-        return expit(x)
-
-    @staticmethod
-    def tanh(x: Array) -> Array:
-        return np.tanh(x)
-
-    @staticmethod
-    def rsqrt(x: Array) -> Array:
-        return 1.0 / np.sqrt(x)
-
-    @staticmethod
-    def addcmul(a: Array, b: Array, c: Array) -> Array:
-        return a + b * c
-
-    @staticmethod
-    def stack(xs: list[Array], axis: int) -> Array:
-        if axis != -1:
-            return np.stack(xs, axis)
-        out = np.empty((*np.shape(xs[0]), len(xs)), dtype=np.result_type(*xs))
-        for i, x in enumerate(xs):
-            out[..., i] = x
-        return out
-
-    @staticmethod
-    def cat(xs: list[Array], axis: int) -> Array:
-        return np.concatenate(xs, axis)
-
-    @staticmethod
-    def unbind(x: Array) -> tuple[Array, ...]:
-        return tuple(x[..., i] for i in range(x.shape[-1]))
-
-    @staticmethod
-    def linear(x: Array, w: Array, b: Array) -> Array:
-        return x @ w + b
-
-    @staticmethod
-    def broadcast_to(x: Array, shape: tuple[int, ...]) -> Array:
-        return x if x.shape == tuple(shape) else np.broadcast_to(x, shape)
-
-    @staticmethod
-    def where(cond: Array, a: Array, b: Array) -> Array:
-        return np.where(cond, a, b)
-
-    @staticmethod
-    def first_true(mask: Array) -> Array:
-        return mask.argmax(-1)
-
-    @staticmethod
-    def take_last(x: Array, index: Array) -> Array:
-        return np.take_along_axis(x, index[..., None], -1)
-
-    @staticmethod
-    def arange(n: int) -> Array:
-        return np.arange(n)
-
-
-Ops = type[TorchOps] | type[NumpyOps]
+Ops = type[TorchOps]
 
 
 def ops_for(x: Array) -> Ops:
-    return TorchOps if isinstance(x, torch.Tensor) else NumpyOps
+    """The operations for x's kind of array (torch; NumPy serving runs `kernel` instead)."""
+    return TorchOps
 
 
 def requires_grad(x: Array) -> bool:
@@ -243,5 +155,5 @@ def requires_grad(x: Array) -> bool:
 
 
 def to_numpy(params: dict[str, torch.Tensor]) -> dict[str, np.ndarray]:
-    """Weights as float32 NumPy arrays (for the serving fast path)."""
+    """Weights as float32 NumPy arrays (what the compiled serving loop reads)."""
     return {n: p.detach().cpu().numpy().astype(np.float32) for n, p in params.items()}

@@ -54,7 +54,7 @@ def idm_accel(
     """IDM acceleration (paper eq. 1–3); speed ≥ 0, dv = follower − leader speed.
 
     params [..., 5] in IDM_PARAM_NAMES order broadcast against the state; the desired gap s*
-    is clamped at ≥ 0 (SPEC §3). Torch or NumPy arrays. Under autograd it is one node with a
+    is clamped at ≥ 0 (SPEC §3). Torch tensors. Under autograd it is one node with a
     hand-written (twice differentiable) backward: it runs at every simulated step.
     """
     if isinstance(params, torch.Tensor) and any(

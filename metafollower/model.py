@@ -21,7 +21,7 @@ import torch
 from torch import nn
 
 from metafollower import kernel
-from metafollower.backend import Array, NumpyOps, ops_for
+from metafollower.backend import Array, ops_for
 from metafollower.idm import (
     DEFAULT_DELTA,
     IDM_BOUNDS,
@@ -125,28 +125,26 @@ class BoundNet:
     """A CarFollower's computation with given weights (possibly per-driver [D, ...]).
 
     Torch weights run on torch (autograd for training and adaptation); NumPy weights run the
-    same code on NumPy (the serving fast path for small batches, see `backend`).
+    compiled loop of `kernel` (serving: no gradients, the same numbers).
     """
 
     stateful = True
 
     def __init__(self, net: CarFollower, params: dict[str, Array]):
         self.config = net.config
+        self.compiled = isinstance(params["w_gates"], np.ndarray)  # serving: `kernel`
         self.ops = ops_for(params["w_gates"])
         self.w_gates, self.b_gates = params["w_gates"], params["b_gates"]
         self.w_head, self.b_head = params["w_head"], params["b_head"]
         names = ("feat_shift", "feat_scale", "bound_lo", "bound_span")
         buffers: dict[str, Array] = {n: net.get_buffer(n) for n in names}
-        if self.ops is NumpyOps:
+        if self.compiled:
             buffers = {n: b.numpy() for n, b in buffers.items()}
         self.feat_shift, self.feat_scale = buffers["feat_shift"], buffers["feat_scale"]
         self.bound_lo, self.bound_span = buffers["bound_lo"], buffers["bound_span"]
 
     def initial_carry(self, shape: tuple[int, ...]) -> tuple[Array, Array]:
-        if self.ops is NumpyOps:
-            zeros = np.zeros((*shape, self.config.hidden), dtype=self.w_gates.dtype)
-        else:
-            zeros = self.w_gates.new_zeros(*shape, self.config.hidden)
+        zeros = self.w_gates.new_zeros(*shape, self.config.hidden)
         return zeros, zeros
 
     def step(
@@ -166,7 +164,7 @@ class BoundNet:
 
     def run(self, batch: Batch, *, observed: bool = False, warmup: int | None = None) -> Any:
         warmup = self.config.history if warmup is None else warmup
-        if self.ops is NumpyOps:  # no gradients wanted: the compiled loop (same numbers)
+        if self.compiled:  # no gradients wanted: the compiled loop (same numbers)
             return self._compiled(batch, observed=observed, warmup=warmup)
         if observed:
             return self._observed(batch)

@@ -53,7 +53,7 @@ def windows_batch(events: list[Event], *, min_len: int, cap: int) -> Batch | Non
 
 
 def _loss(model: CarFollower, params: Params, batch: Batch) -> float:
-    """Mean closed-loop spacing MSE, on the NumPy backend (no gradient needed: 3× faster)."""
+    """Mean closed-loop spacing MSE, on the compiled loop (no gradient needed, far faster)."""
     arrays = batch.numpy()
     return float(spacing_mse(model.bind(to_numpy(params)).run(arrays), arrays).mean())
 

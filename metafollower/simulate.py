@@ -25,7 +25,7 @@ MAX_ACCEL = 5.0
 class Batch:
     """Events as tensors [*batch, T], padded at the end; `mask` marks real samples."""
 
-    spacing: Array  # torch tensors; NumPy arrays on the serving fast path (`numpy()`)
+    spacing: Array  # torch tensors; NumPy arrays for the compiled serving loop (`numpy()`)
     follower_speed: Array
     leader_speed: Array
     follower_accel: Array
@@ -89,7 +89,7 @@ class Batch:
         )
 
     def numpy(self) -> Batch:
-        """The same batch as NumPy arrays (float32), for the serving fast path."""
+        """The same batch as NumPy arrays (float32), for the compiled serving loop."""
         s, v, vl, a, m = (getattr(self, f).numpy() for f in _TENSOR_FIELDS)
         return Batch(s, v, vl, a, m, self.dt)
 
@@ -134,8 +134,8 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
     A stateful policy reads the observed warm-up states first (building its memory), then its
     own simulated states. Speed is integrated ballistically with v ≥ 0 (a follower that would
     reverse stops within the step). A collision (spacing < 0) stops that event: from there its
-    spacing is 0 and its speed frozen, so the remaining steps still count as error. Runs on
-    torch or NumPy arrays alike (the batch's).
+    spacing is 0 and its speed frozen, so the remaining steps still count as error. On torch;
+    `kernel` is the same loop compiled for serving.
     """
     T = batch.steps
     if not 1 <= warmup < T:
