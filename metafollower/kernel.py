@@ -1,9 +1,9 @@
 """The network's closed loop compiled with Numba: the serving path (no gradients).
 
 The same computation as `BoundNet` + `simulate.rollout` (tests hold the two to a named
-tolerance), written as one loop per event: a step costs about a microsecond instead of the
-few dozen array operations (each a few µs of dispatch) of the generic code. Training and
-adaptation stay on torch, which has the gradients.
+tolerance), written as one loop per event: a step costs well under a microsecond instead of the few
+dozen array operations (each a few µs of dispatch) of the generic code; the gates' exp runs
+in vectorised loops. Training and adaptation stay on torch, which has the gradients.
 
 Arrays are float32 (masks bool); one weight set serves the whole batch [B, T].
 """
@@ -21,6 +21,8 @@ from metafollower.idm import MIN_GAP
 
 KIND_LSTM_IDM = 0
 KIND_LSTM = 1
+LOG2E = 1.4426950408889634
+LN2 = 0.6931471805599453
 PARALLEL_MIN_BATCH = 64  # below this one thread wins (starting the pool costs ~10 µs)
 
 # Numba's default thread pool must not be entered by two threads at once; the serial
@@ -56,8 +58,28 @@ def _sigmoid(x):
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _net_step(net, s, v, vl, h, c, z, raw, p_out):
-    """One network step of one event: h, c updated in place, p_out [P] the IDM parameters."""
+def _exp_inplace(x, bits):
+    """x <- exp(x) in loops the compiler vectorises (no vector libm reaches Numba here).
+
+    exp(x) = 2^n · e^f with n = round(x log2 e), |f| ≤ ln2 / 2: e^f by its Taylor series to
+    degree 6 (relative error < 1e-7, below float32's), 2^n written as exponent bits.
+    """
+    for j in range(x.shape[0]):
+        y = min(max(x[j], -87.0), 87.0) * LOG2E
+        n = math.floor(y + 0.5)
+        f = (y - n) * LN2
+        x[j] = 1.0 + f * (1.0 + f * (1 / 2 + f * (1 / 6 + f * (1 / 24 + f * (1 / 120 + f / 720)))))
+        bits[j] = (np.int32(n) + 127) << 23
+    scale = bits.view(np.float32)
+    for j in range(x.shape[0]):
+        x[j] *= scale[j]
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _net_step(net, s, v, vl, state, p_out):
+    """One network step of one event: `state` (h, c and scratch) updated in place; p_out [P]
+    gets the IDM parameters."""
+    h, c, z, raw, tc, bits = state
     H = h.shape[0]
     w = net.w
     dv = v - vl
@@ -70,9 +92,20 @@ def _net_step(net, s, v, vl, h, c, z, raw, p_out):
         hk = h[k]
         for j in range(4 * H):
             z[j] += hk * w[3 + k, j]
+    # sigmoid(i, f, o) = 1 / (1 + e^-z); tanh(g) = 2 sigmoid(2g) - 1
+    for j in range(3 * H):
+        z[j] = -z[j]
+    for j in range(3 * H, 4 * H):
+        z[j] = -2.0 * z[j]
+    _exp_inplace(z, bits)
+    for j in range(4 * H):
+        z[j] = 1.0 / (1.0 + z[j])
     for k in range(H):
-        c[k] = _sigmoid(z[H + k]) * c[k] + _sigmoid(z[k]) * math.tanh(z[3 * H + k])
-        h[k] = _sigmoid(z[2 * H + k]) * math.tanh(c[k])
+        c[k] = z[H + k] * c[k] + z[k] * (2.0 * z[3 * H + k] - 1.0)
+        tc[k] = -2.0 * c[k]
+    _exp_inplace(tc, bits[:H])
+    for k in range(H):
+        h[k] = z[2 * H + k] * (2.0 / (1.0 + tc[k]) - 1.0)
     raw[:] = net.bh
     for k in range(H):
         hk = h[k]
@@ -92,28 +125,35 @@ def _net_step(net, s, v, vl, h, c, z, raw, p_out):
 
 @njit(cache=True, fastmath=True, inline="always")
 def _scratch(net):
+    """h, c (zero) and the step's working arrays: z [4H], raw [P], tanh(c) [H], bits [4H]."""
     H = net.b.shape[0] // 4
     h = np.zeros(H, np.float32)
     c = np.zeros(H, np.float32)
-    return h, c, np.empty(4 * H, np.float32), np.empty(net.bh.shape[0], np.float32)
+    z = np.empty(4 * H, np.float32)
+    return (
+        h,
+        c,
+        z,
+        np.empty(net.bh.shape[0], np.float32),
+        np.empty(H, np.float32),
+        np.empty(4 * H, np.int32),
+    )
 
 
 @njit(cache=True, fastmath=True, inline="always")
 def _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a, out_p, hit):
     """Event i: the observed warm-up, then the closed loop; a collision freezes the event."""
     T = obs_s.shape[1]
-    h, c, z, raw = _scratch(net)
+    state = _scratch(net)
     for t in range(warmup - 1):  # memory from the observed states
-        out_a[i, t] = _net_step(
-            net, obs_s[i, t], obs_v[i, t], obs_vl[i, t], h, c, z, raw, out_p[i, t]
-        )
+        out_a[i, t] = _net_step(net, obs_s[i, t], obs_v[i, t], obs_vl[i, t], state, out_p[i, t])
         out_s[i, t] = obs_s[i, t]
         out_v[i, t] = obs_v[i, t]
     s = obs_s[i, warmup - 1]
     v = obs_v[i, warmup - 1]
     hit[i] = -1
     for t in range(warmup - 1, T):
-        a = _net_step(net, s, v, obs_vl[i, t], h, c, z, raw, out_p[i, t])
+        a = _net_step(net, s, v, obs_vl[i, t], state, out_p[i, t])
         a = min(max(a, lim.a_min), lim.a_max)
         out_a[i, t] = a
         if hit[i] < 0 and s < 0.0 and mask[i, t]:
@@ -148,11 +188,9 @@ def _rollout_parallel(
 
 @njit(cache=True, fastmath=True, inline="always")
 def _observed_event(i, net, obs_s, obs_v, obs_vl, out_a, out_p):
-    h, c, z, raw = _scratch(net)
+    state = _scratch(net)
     for t in range(obs_s.shape[1]):
-        out_a[i, t] = _net_step(
-            net, obs_s[i, t], obs_v[i, t], obs_vl[i, t], h, c, z, raw, out_p[i, t]
-        )
+        out_a[i, t] = _net_step(net, obs_s[i, t], obs_v[i, t], obs_vl[i, t], state, out_p[i, t])
 
 
 @njit(cache=True, fastmath=True, nogil=True)
