@@ -9,8 +9,11 @@ from fastapi import Depends, Header, Request
 from service.security import Fleet
 from service.state import AppState
 
+# Dependencies that never block are async: FastAPI runs a plain `def` dependency in the
+# thread pool, a hand-off that costs more than these functions do.
 
-def get_state(request: Request) -> AppState:
+
+async def get_state(request: Request) -> AppState:
     return request.app.state.mf
 
 
@@ -18,11 +21,11 @@ StateDep = Annotated[AppState, Depends(get_state)]
 ApiKey = Annotated[str | None, Header(alias="X-API-Key", description="fleet or admin key")]
 
 
-def current_fleet(state: StateDep, x_api_key: ApiKey = None) -> Fleet:
+async def current_fleet(state: StateDep, x_api_key: ApiKey = None) -> Fleet:
     return state.keys.fleet(x_api_key)
 
 
-def require_admin(state: StateDep, x_api_key: ApiKey = None) -> None:
+async def require_admin(state: StateDep, x_api_key: ApiKey = None) -> None:
     state.keys.require_admin(x_api_key)
 
 
