@@ -15,8 +15,10 @@ from typing import Any, Literal
 import torch
 from torch.func import functional_call
 
+from metafollower import kernel
+from metafollower.backend import to_numpy
 from metafollower.model import CarFollower
-from metafollower.simulate import Batch, spacing_mse
+from metafollower.simulate import MAX_ACCEL, MAX_DECEL, Batch, spacing_mse
 
 Params = dict[str, torch.Tensor]
 HEAD = ("w_head", "b_head")  # the layer that outputs the IDM parameters
@@ -98,10 +100,19 @@ def adapt(
     if not differentiable:
         fast = {n: p.detach().requires_grad_(n in names) for n, p in fast.items()}
     losses: list[float] = []
+    # Plain adaptation of one driver (the service's) takes the compiled gradient: the same
+    # numbers as autograd's (tests hold them to a tolerance), several times faster.
+    compiled = support.numpy() if not differentiable and not batched else None
     for _ in range(steps):
-        loss = support_loss(model, fast, support, config.loss)
-        losses.append(float(loss.detach().mean()))
-        raw = torch.autograd.grad(loss.sum(), [fast[n] for n in names], create_graph=create_graph)
+        if compiled is not None:
+            value, raw = _compiled_loss_and_grads(model, fast, compiled, config.loss, names)
+            losses.append(value)
+        else:
+            loss = support_loss(model, fast, support, config.loss)
+            losses.append(float(loss.detach().mean()))
+            raw = list(
+                torch.autograd.grad(loss.sum(), [fast[n] for n in names], create_graph=create_graph)
+            )
         grads = clip_grads(raw, config.grad_clip, batched=batched)
         for n, g in zip(names, grads, strict=True):
             lr = inner_lrs[n] if inner_lrs is not None else config.lr
@@ -110,6 +121,25 @@ def adapt(
     if not differentiable:
         fast = {n: p.detach() for n, p in fast.items()}
     return fast, losses
+
+
+def _compiled_loss_and_grads(
+    model: CarFollower, params: Params, support: Batch, loss: str, names: list[str]
+) -> tuple[float, list[torch.Tensor]]:
+    """`support_loss` and its gradient for the named tensors, from `kernel` (NumPy batch)."""
+    net = model.bind(to_numpy(params)).kernel_net()
+    limits = kernel.Limits(float(support.dt), -MAX_DECEL, MAX_ACCEL)
+    value, grads = kernel.loss_and_grad(
+        net,
+        limits,
+        support.spacing,
+        support.follower_speed,
+        support.leader_speed,
+        support.mask,
+        warmup=model.config.history,
+        rmse=loss == "spacing_rmse",
+    )
+    return value, [torch.from_numpy(grads[n]).to(params[n].dtype) for n in names]
 
 
 def clip_grads(

@@ -115,11 +115,17 @@ def _net_step(net, s, v, vl, state, p_out):
         return net.accel_limit * math.tanh(raw[0])
     for j in range(5):
         p_out[j] = net.lo[j] + net.span[j] * _sigmoid(raw[j])
-    v0, T, s0, a, b = p_out[0], p_out[1], p_out[2], p_out[3], p_out[4]
+    return _idm(s, v, dv, p_out, net.delta)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _idm(s, v, dv, p, delta):
+    """IDM acceleration for parameters p = (v0, T, s0, a, b), as `idm.idm_accel`."""
+    v0, T, s0, a, b = p[0], p[1], p[2], p[3], p[4]
     desired = max(s0 + v * (T + dv / math.sqrt(4.0 * a * b)), 0.0)
     gap_ratio = desired / max(s, MIN_GAP)
     ratio = v / v0
-    free = (ratio * ratio) * (ratio * ratio) if net.delta == 4.0 else ratio**net.delta
+    free = (ratio * ratio) * (ratio * ratio) if delta == 4.0 else ratio**delta
     return a * (1.0 - free - gap_ratio * gap_ratio)
 
 
@@ -205,6 +211,207 @@ def _observed_parallel(net, obs_s, obs_v, obs_vl, out_a, out_p):
         _observed_event(i, net, obs_s, obs_v, obs_vl, out_a, out_p)
 
 
+@njit(cache=True, fastmath=True, nogil=True)
+def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, gwh, gbh):
+    """Summed per-event support loss; its gradient is added to gw, gb, gwh, gbh (float64).
+
+    The backward of the closed loop by hand (backpropagation through time): what torch's
+    autograd computes for `adapt.support_loss`, including its rules: the ballistic step
+    passes gradients straight through (as `backend._Ballistic`), a clamped desired gap or
+    spacing passes none (as `idm._IDMAccel`), and the steps from a collision on are
+    constants. The weights' own forward is `_net_step` inlined with its intermediates kept.
+    """
+    B, T = obs_s.shape
+    H = net.b.shape[0] // 4
+    P = net.bh.shape[0]
+    w, wh = net.w, net.wh
+    XH = np.empty((T, 3 + H), np.float32)  # the cell's input [x, h_prev] at each step
+    C = np.zeros((T + 1, H), np.float32)  # C[t] = c before step t
+    G = np.empty((T, 4 * H), np.float32)  # gate activations i, f, o, g
+    TC = np.empty((T, H), np.float32)  # tanh(c) after step t
+    ACT = np.empty((T, P), np.float32)  # head activations: sigmoid(raw) or tanh(raw)
+    PP = np.empty((T, 5), np.float32)  # IDM parameters
+    S = np.empty(T, np.float32)  # the state each step reads
+    V = np.empty(T, np.float32)
+    z = np.empty(4 * H, np.float32)
+    bits = np.empty(4 * H, np.int32)
+    tc = np.empty(H, np.float32)
+    h = np.empty(H, np.float32)
+    dz = np.empty(4 * H, np.float32)
+    gh = np.empty(H, np.float32)
+    gc = np.empty(H, np.float32)
+    graw = np.empty(P, np.float32)
+    total = 0.0
+    for e in range(B):
+        h[:] = 0.0
+        s = obs_s[e, 0]
+        v = obs_v[e, 0]
+        for t in range(T):  # forward, as `_event`
+            if t < warmup:
+                s = obs_s[e, t]
+                v = obs_v[e, t]
+            S[t] = s
+            V[t] = v
+            dv = v - obs_vl[e, t]
+            XH[t, 0] = s * net.scale[0] + net.shift[0]
+            XH[t, 1] = v * net.scale[1] + net.shift[1]
+            XH[t, 2] = dv * net.scale[2] + net.shift[2]
+            XH[t, 3:] = h
+            for j in range(4 * H):
+                z[j] = net.b[j]
+            for k in range(3 + H):
+                xk = XH[t, k]
+                for j in range(4 * H):
+                    z[j] += xk * w[k, j]
+            for j in range(3 * H):
+                z[j] = -z[j]
+            for j in range(3 * H, 4 * H):
+                z[j] = -2.0 * z[j]
+            _exp_inplace(z, bits)
+            for j in range(4 * H):
+                z[j] = 1.0 / (1.0 + z[j])
+            for j in range(3 * H, 4 * H):
+                z[j] = 2.0 * z[j] - 1.0  # tanh(g)
+            G[t] = z
+            for k in range(H):
+                C[t + 1, k] = z[H + k] * C[t, k] + z[k] * z[3 * H + k]
+                tc[k] = -2.0 * C[t + 1, k]
+            _exp_inplace(tc, bits[:H])
+            for k in range(H):
+                TC[t, k] = 2.0 / (1.0 + tc[k]) - 1.0
+                h[k] = z[2 * H + k] * TC[t, k]
+            for j in range(P):
+                graw[j] = net.bh[j]
+            for k in range(H):
+                for j in range(P):
+                    graw[j] += h[k] * wh[k, j]
+            if net.kind == KIND_LSTM:
+                ACT[t, 0] = math.tanh(graw[0])
+                a = net.accel_limit * ACT[t, 0]
+            else:
+                for j in range(5):
+                    ACT[t, j] = _sigmoid(graw[j])
+                    PP[t, j] = net.lo[j] + net.span[j] * ACT[t, j]
+                a = _idm(s, v, dv, PP[t], net.delta)
+            if warmup - 1 <= t < T - 1:
+                ac = min(max(a, lim.a_min), lim.a_max)
+                tau = min(v / max(-ac, 1e-6), lim.dt)
+                a_tau = ac * tau
+                dx = tau * (v + 0.5 * a_tau)
+                v = max(v + a_tau, 0.0)
+                s = s + 0.5 * lim.dt * (obs_vl[e, t + 1] + obs_vl[e, t]) - dx
+        hit = T
+        for t in range(warmup - 1, T):
+            if S[t] < 0.0 and mask[e, t]:
+                hit = t
+                break
+        n = 0.0
+        mse = 0.0
+        for t in range(warmup, T):
+            if mask[e, t]:
+                n += 1.0
+                err = (S[t] if t < hit else 0.0) - obs_s[e, t]
+                mse += err * err
+        n = max(n, 1.0)
+        mse /= n
+        if rmse:
+            total += math.sqrt(mse + 1e-6)
+            d_mse = 0.5 / math.sqrt(mse + 1e-6)
+        else:
+            total += mse
+            d_mse = 1.0
+        gh[:] = 0.0
+        gc[:] = 0.0
+        gs_next = 0.0
+        gv_next = 0.0
+        for t in range(T - 1, -1, -1):  # backward
+            ga = 0.0
+            gs = 0.0
+            gv = 0.0
+            if warmup - 1 <= t < T - 1:  # s' = s + leader - dx, v' = v + a dt (straight through)
+                gdx = -gs_next
+                ga = gv_next * lim.dt + gdx * 0.5 * lim.dt * lim.dt
+                gs = gs_next
+                gv = gv_next + gdx * lim.dt
+            if t >= warmup and t < hit and mask[e, t]:
+                gs += d_mse * 2.0 * (S[t] - obs_s[e, t]) / n
+            s, v = S[t], V[t]
+            dv = v - obs_vl[e, t]
+            if net.kind == KIND_LSTM:
+                graw[0] = ga * net.accel_limit * (1.0 - ACT[t, 0] * ACT[t, 0])
+            else:
+                v0, T_, s0, aa, bb = PP[t, 0], PP[t, 1], PP[t, 2], PP[t, 3], PP[t, 4]
+                kk = 1.0 / math.sqrt(4.0 * aa * bb)
+                inner = T_ + dv * kk
+                raw_gap = s0 + v * inner
+                on = 1.0 if raw_gap > 0.0 else 0.0
+                gap = max(s, MIN_GAP)
+                q = raw_gap * on / gap
+                r = v / v0
+                rd = r**net.delta
+                g_q = ga * (-2.0 * aa * q)
+                g_star = g_q * on / gap
+                g_k = g_star * v * dv
+                if s > MIN_GAP:
+                    gs += g_q * (-q / gap)
+                gv += -ga * aa * net.delta * r ** (net.delta - 1.0) / v0 + g_star * inner
+                gv += g_star * v * kk  # through dv
+                d_p0 = ga * aa * net.delta * rd / v0
+                d_p1 = g_star * v
+                d_p2 = g_star
+                d_p3 = ga * (1.0 - rd - q * q) - 0.5 * g_k * kk / aa
+                d_p4 = -0.5 * g_k * kk / bb
+                graw[0] = d_p0
+                graw[1] = d_p1
+                graw[2] = d_p2
+                graw[3] = d_p3
+                graw[4] = d_p4
+                for j in range(5):
+                    graw[j] *= net.span[j] * ACT[t, j] * (1.0 - ACT[t, j])
+            for k in range(H):
+                hk = G[t, 2 * H + k] * TC[t, k]
+                acc = gh[k]
+                for j in range(P):
+                    gwh[k, j] += hk * graw[j]
+                    acc += wh[k, j] * graw[j]
+                gh[k] = acc
+            for j in range(P):
+                gbh[j] += graw[j]
+            for k in range(H):
+                i_, f_, o_, g_ = G[t, k], G[t, H + k], G[t, 2 * H + k], G[t, 3 * H + k]
+                tck = TC[t, k]
+                gck = gc[k] + gh[k] * o_ * (1.0 - tck * tck)
+                dz[k] = gck * g_ * i_ * (1.0 - i_)
+                dz[H + k] = gck * C[t, k] * f_ * (1.0 - f_)
+                dz[2 * H + k] = gh[k] * tck * o_ * (1.0 - o_)
+                dz[3 * H + k] = gck * i_ * (1.0 - g_ * g_)
+                gc[k] = gck * f_
+            for j in range(4 * H):
+                gb[j] += dz[j]
+            for k in range(3 + H):
+                xk = XH[t, k]
+                acc = 0.0
+                for j in range(4 * H):
+                    gw[k, j] += xk * dz[j]
+                    acc += w[k, j] * dz[j]
+                if k < 3:
+                    if k == 0:
+                        gs += acc * net.scale[0]
+                    elif k == 1:
+                        gv += acc * net.scale[1]
+                    else:
+                        gv += acc * net.scale[2]
+                else:
+                    gh[k - 3] = acc
+            if t >= warmup:  # s_t, v_t were simulated by step t - 1
+                gs_next = gs
+                gv_next = gv
+            else:
+                gs_next = 0.0
+                gv_next = 0.0
+    return total
+
+
 def _f32(x: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(x, dtype=np.float32)
 
@@ -245,6 +452,23 @@ def observed(net: Net, spacing, speed, leader_speed) -> tuple[np.ndarray, np.nda
     return out_a, (out_p if net.kind == KIND_LSTM_IDM else None)
 
 
+def loss_and_grad(
+    net: Net, lim: Limits, spacing, speed, leader_speed, mask, *, warmup: int, rmse: bool
+) -> tuple[float, dict[str, np.ndarray]]:
+    """Mean support loss over the events [B, T] and its gradient, by weight name."""
+    s, v, vl = _f32(spacing), _f32(speed), _f32(leader_speed)
+    grads = {
+        "w_gates": np.zeros(net.w.shape),
+        "b_gates": np.zeros(net.b.shape),
+        "w_head": np.zeros(net.wh.shape),
+        "b_head": np.zeros(net.bh.shape),
+    }
+    m = np.ascontiguousarray(mask, dtype=np.bool_)
+    total = _loss_and_grad(net, lim, s, v, vl, m, warmup, rmse, *grads.values())
+    B = s.shape[0]
+    return total / B, {n: g / B for n, g in grads.items()}
+
+
 def warm_up() -> None:
     """Compile (or load from Numba's on-disk cache) every variant, so no request waits for it."""
     H = 4
@@ -263,3 +487,6 @@ def warm_up() -> None:
         x = np.full((batch, 4), 10.0, np.float32)
         rollout(net, Limits(0.1, -9.0, 5.0), x, x, x, np.ones(x.shape, bool), warmup=2)
         observed(net, x, x, x)
+    loss_and_grad(
+        net, Limits(0.1, -9.0, 5.0), x, x, x, np.ones(x.shape, bool), warmup=2, rmse=False
+    )

@@ -7,14 +7,17 @@ import pytest
 import torch
 
 from metafollower import kernel
+from metafollower.adapt import AdaptConfig, adapt, support_loss
 from metafollower.backend import to_numpy
 from metafollower.inference import History, Weights, predict, rollout
 from metafollower.model import CarFollower, ModelConfig
-from metafollower.simulate import Batch
+from metafollower.simulate import MAX_ACCEL, MAX_DECEL, Batch
 
 # float32 on both sides; differences come from operation order only
 SPACING_ATOL_M = 1e-3
 ACCEL_ATOL = 1e-4
+LOSS_RTOL = 1e-5
+GRAD_RTOL = 1e-4  # of the largest gradient entry of each tensor
 
 
 def _weights(model: CarFollower) -> dict[str, torch.Tensor]:
@@ -125,3 +128,50 @@ def test_rollout_starts_from_the_given_state(small_model: CarFollower) -> None:
     )
     assert start == small_model.config.history - 1
     assert result.spacing[0, start] == np.float32(20.0) and result.spacing.shape[-1] == start + 50
+
+
+@pytest.mark.parametrize(("kind", "loss"), [("lstm_idm", "spacing_mse"), ("lstm", "spacing_rmse")])
+def test_compiled_gradient_matches_autograd(kind: str, loss: str, synthetic_events) -> None:
+    torch.manual_seed(2)
+    model = CarFollower(ModelConfig(kind=kind, hidden=8))  # type: ignore[arg-type]
+    ev = synthetic_events[0]
+    stop = np.r_[ev.leader_speed[:12], np.zeros(len(ev) - 12)]
+    crash = type(ev)(**{**ev.__dict__, "leader_speed": stop, "spacing": np.full(len(ev), 2.0)})
+    batch = Batch.from_events([*synthetic_events[:5], crash])
+    params = {n: p.detach().clone().requires_grad_() for n, p in model.named_parameters()}
+    with torch.no_grad():
+        assert model.bind(params).run(batch).collided[-1]  # the collision's rule is covered
+    ref_loss = support_loss(model, params, batch, loss)
+    ref = torch.autograd.grad(ref_loss, list(params.values()))
+    net = model.bind(to_numpy(params)).kernel_net()
+    nb = batch.numpy()
+    value, grads = kernel.loss_and_grad(
+        net,
+        kernel.Limits(batch.dt, -MAX_DECEL, MAX_ACCEL),
+        nb.spacing,
+        nb.follower_speed,
+        nb.leader_speed,
+        nb.mask,
+        warmup=model.config.history,
+        rmse=loss == "spacing_rmse",
+    )
+    assert value == pytest.approx(float(ref_loss.detach()), rel=LOSS_RTOL)
+    for name, g in zip(params, ref, strict=True):
+        scale = float(g.abs().max()) + 1e-12
+        np.testing.assert_allclose(grads[name], g.numpy(), atol=GRAD_RTOL * scale)
+
+
+def test_plain_adaptation_takes_the_same_steps_as_autograd(
+    small_model: CarFollower, synthetic_events
+) -> None:
+    config = AdaptConfig(steps=3, lr=1e-2)
+    meta = _weights(small_model)
+    support = Batch.from_events(synthetic_events[:8])
+    compiled, losses = adapt(small_model, meta, support, config)  # the compiled gradient
+    # differentiable=True runs autograd; its values are the same plain SGD steps
+    with_grad = {n: p.clone().requires_grad_() for n, p in meta.items()}
+    reference, ref_losses = adapt(small_model, with_grad, support, config, differentiable=True)
+    np.testing.assert_allclose(losses, ref_losses, rtol=LOSS_RTOL)
+    for name, p in reference.items():
+        np.testing.assert_allclose(compiled[name], p.detach().numpy(), atol=1e-5)
+    assert losses[-1] < losses[0]
