@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from bench import api_personalization, personalization, serving, storage, training
@@ -52,7 +53,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         return 2
     result: dict[str, Any] = {
-        "command": "python -m bench " + shlex.join(sys.argv[1:] if argv is None else list(argv)),
+        "command": " ".join(
+            ["python -m bench", shlex.join(sys.argv[1:] if argv is None else list(argv))]
+        ).strip(),
         "machine": machine(),
         "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "dispatch_overhead_before": dispatch_overhead_us(),
@@ -221,9 +224,18 @@ def _training_rows(t: dict[str, Any]) -> list[Row]:
         ("pre-training step (128 events)", f"{_f(t['pretrain_seconds_per_iter'], 3)} s", "", None),
         ("peak memory of meta-training", f"{_f(t['peak_rss_bytes'] / 2**20, 0)} MiB", "", None),
     ]
-    for f in t.get("fold_meta_training_seconds", []):
-        label = f"meta-training, fold {f['fold']} (pre-train + MAML, evaluation run)"
-        rows.append((label, f"{_f(f['total'] / 60, 1)} min", "≤ 10 min", f["total"] <= 600))
+    if folds := t.get("fold_meta_training_seconds"):
+        minutes = np.array([f["total"] for f in folds]) / 60
+        rows.append(
+            (
+                f"meta-training one ZalaZone fold (pre-train + MAML; the {len(folds)} runs of "
+                "the evaluation, two at a time)",
+                f"{_f(float(np.median(minutes)), 1)} min "
+                f"(min {_f(minutes.min(), 1)}, max {_f(minutes.max(), 1)})",
+                "≤ 10 min",
+                bool(minutes.max() <= 10),
+            )
+        )
     return rows
 
 
@@ -262,8 +274,8 @@ def _overhead_line(r: dict[str, Any]) -> str:
     return (
         f"Machine state: one tiny torch op took {_f(before['torch_add_us'])} µs before and "
         f"{_f(after['torch_add_us'])} µs after (NumPy {_f(before['numpy_add_us'])} / "
-        f"{_f(after['numpy_add_us'])} µs); on this shared VM it drifted between about 2.6 and "
-        "3.5 µs during the session, and the overhead-bound figures below move with it."
+        f"{_f(after['numpy_add_us'])} µs); on a shared VM this drifts, and the figures bound "
+        "by per-operation overhead move with it."
     )
 
 

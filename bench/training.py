@@ -58,10 +58,11 @@ def run(events_path: Path, *, report: Path | None, quick: bool) -> dict[str, Any
         out["fold_meta_training_seconds"] = [
             {
                 "fold": j["fold"],
+                "seed": j["seed"],
                 "pretrain": j["pretrain_seconds"],
                 "maml": j["meta_seconds"],
                 "total": j["pretrain_seconds"] + j["meta_seconds"],
             }
-            for j in sorted(folds, key=lambda j: j["fold"])
+            for j in sorted(folds, key=lambda j: (j["seed"], j["fold"]))
         ]
     return out
