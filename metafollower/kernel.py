@@ -76,6 +76,42 @@ def _exp_inplace(x, bits):
 
 
 @njit(cache=True, fastmath=True, inline="always")
+def _activate_gates(z, bits):
+    """Pre-activations z [4H] -> sigmoid(i, f, o) and tanh(g) = 2 sigmoid(2g) - 1, in place."""
+    n = z.shape[0]
+    g = 3 * n // 4
+    for j in range(g):
+        z[j] = -z[j]
+    for j in range(g, n):
+        z[j] = -2.0 * z[j]
+    _exp_inplace(z, bits)
+    for j in range(n):
+        z[j] = 1.0 / (1.0 + z[j])
+    for j in range(g, n):
+        z[j] = 2.0 * z[j] - 1.0
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _tanh_inplace(x, bits):
+    for j in range(x.shape[0]):
+        x[j] = -2.0 * x[j]
+    _exp_inplace(x, bits)
+    for j in range(x.shape[0]):
+        x[j] = 2.0 / (1.0 + x[j]) - 1.0
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _ballistic(s, v, a, leader_now, leader_next, lim):
+    """The next (spacing, speed): limits on a, and a follower braking to standstill stops
+    within the step (as `backend.ballistic_step`)."""
+    a = min(max(a, lim.a_min), lim.a_max)
+    tau = min(v / max(-a, 1e-6), lim.dt)
+    a_tau = a * tau
+    dx = tau * (v + 0.5 * a_tau)
+    return s + 0.5 * lim.dt * (leader_next + leader_now) - dx, max(v + a_tau, 0.0)
+
+
+@njit(cache=True, fastmath=True, inline="always")
 def _net_step(net, s, v, vl, state, p_out):
     """One network step of one event: `state` (h, c and scratch) updated in place; p_out [P]
     gets the IDM parameters."""
@@ -92,20 +128,13 @@ def _net_step(net, s, v, vl, state, p_out):
         hk = h[k]
         for j in range(4 * H):
             z[j] += hk * w[3 + k, j]
-    # sigmoid(i, f, o) = 1 / (1 + e^-z); tanh(g) = 2 sigmoid(2g) - 1
-    for j in range(3 * H):
-        z[j] = -z[j]
-    for j in range(3 * H, 4 * H):
-        z[j] = -2.0 * z[j]
-    _exp_inplace(z, bits)
-    for j in range(4 * H):
-        z[j] = 1.0 / (1.0 + z[j])
+    _activate_gates(z, bits)
     for k in range(H):
-        c[k] = z[H + k] * c[k] + z[k] * (2.0 * z[3 * H + k] - 1.0)
-        tc[k] = -2.0 * c[k]
-    _exp_inplace(tc, bits[:H])
+        c[k] = z[H + k] * c[k] + z[k] * z[3 * H + k]
+        tc[k] = c[k]
+    _tanh_inplace(tc, bits[:H])
     for k in range(H):
-        h[k] = z[2 * H + k] * (2.0 / (1.0 + tc[k]) - 1.0)
+        h[k] = z[2 * H + k] * tc[k]
     raw[:] = net.bh
     for k in range(H):
         hk = h[k]
@@ -170,12 +199,8 @@ def _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a,
         else:
             out_s[i, t] = s
             out_v[i, t] = v
-        if t < T - 1:  # ballistic; a follower braking to standstill stops within the step
-            tau = min(v / max(-a, 1e-6), lim.dt)
-            a_tau = a * tau
-            dx = tau * (v + 0.5 * a_tau)
-            v = max(v + a_tau, 0.0)
-            s = s + 0.5 * lim.dt * (obs_vl[i, t + 1] + obs_vl[i, t]) - dx
+        if t < T - 1:
+            s, v = _ballistic(s, v, a, obs_vl[i, t], obs_vl[i, t + 1], lim)
 
 
 @njit(cache=True, fastmath=True, nogil=True)
@@ -263,23 +288,15 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
                 xk = XH[t, k]
                 for j in range(4 * H):
                     z[j] += xk * w[k, j]
-            for j in range(3 * H):
-                z[j] = -z[j]
-            for j in range(3 * H, 4 * H):
-                z[j] = -2.0 * z[j]
-            _exp_inplace(z, bits)
-            for j in range(4 * H):
-                z[j] = 1.0 / (1.0 + z[j])
-            for j in range(3 * H, 4 * H):
-                z[j] = 2.0 * z[j] - 1.0  # tanh(g)
+            _activate_gates(z, bits)
             G[t] = z
             for k in range(H):
                 C[t + 1, k] = z[H + k] * C[t, k] + z[k] * z[3 * H + k]
-                tc[k] = -2.0 * C[t + 1, k]
-            _exp_inplace(tc, bits[:H])
+                tc[k] = C[t + 1, k]
+            _tanh_inplace(tc, bits[:H])
             for k in range(H):
-                TC[t, k] = 2.0 / (1.0 + tc[k]) - 1.0
-                h[k] = z[2 * H + k] * TC[t, k]
+                TC[t, k] = tc[k]
+                h[k] = z[2 * H + k] * tc[k]
             for j in range(P):
                 graw[j] = net.bh[j]
             for k in range(H):
@@ -294,12 +311,7 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
                     PP[t, j] = net.lo[j] + net.span[j] * ACT[t, j]
                 a = _idm(s, v, dv, PP[t], net.delta)
             if warmup - 1 <= t < T - 1:
-                ac = min(max(a, lim.a_min), lim.a_max)
-                tau = min(v / max(-ac, 1e-6), lim.dt)
-                a_tau = ac * tau
-                dx = tau * (v + 0.5 * a_tau)
-                v = max(v + a_tau, 0.0)
-                s = s + 0.5 * lim.dt * (obs_vl[e, t + 1] + obs_vl[e, t]) - dx
+                s, v = _ballistic(s, v, a, obs_vl[e, t], obs_vl[e, t + 1], lim)
         hit = T
         for t in range(warmup - 1, T):
             if S[t] < 0.0 and mask[e, t]:
