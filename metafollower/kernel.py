@@ -11,9 +11,11 @@ Arrays are float32 (masks bool); one weight set serves the whole batch [B, T].
 from __future__ import annotations
 
 import math
+import os
 import threading
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -25,7 +27,11 @@ LOG2E = 1.4426950408889634
 LN2 = 0.6931471805599453
 PARALLEL_MIN_BATCH = 64  # below this one thread wins (starting the pool costs ~10 µs)
 
-# Numba's default thread pool must not be entered by two threads at once; the serial
+# Numba's own thread pool, not its OpenMP layer: once an OpenMP team of Numba's has run, torch's
+# matrix products in the same process ran up to 18x slower here (training, evaluation).
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"  # type: ignore[attr-defined]
+# That pool must not be entered by two threads at once; the serial
 # kernel (every small batch, so every request) needs no lock and lets go of the GIL.
 _parallel_lock = threading.Lock()
 

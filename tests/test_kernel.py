@@ -2,6 +2,7 @@
 
 from concurrent.futures import ThreadPoolExecutor
 
+import numba
 import numpy as np
 import pytest
 import torch
@@ -175,3 +176,10 @@ def test_plain_adaptation_takes_the_same_steps_as_autograd(
     for name, p in reference.items():
         np.testing.assert_allclose(compiled[name], p.detach().numpy(), atol=1e-5)
     assert losses[-1] < losses[0]
+
+
+def test_parallel_kernel_leaves_torch_alone(small_model: CarFollower, synthetic_events) -> None:
+    """Numba's OpenMP layer slowed torch's matrix products 18x once it had run: never that."""
+    events = (synthetic_events * 2)[: kernel.PARALLEL_MIN_BATCH]
+    small_model.bind(to_numpy(_weights(small_model))).run(Batch.from_events(events).numpy())
+    assert numba.threading_layer() == "workqueue"
