@@ -8,7 +8,7 @@ from typing import Any
 
 import torch
 
-from metafollower.backend import Array, ops_for
+from metafollower.backend import Array
 
 IDM_PARAM_NAMES = ("v0", "T", "s0", "a", "b")
 GHR_PARAM_NAMES = ("alpha", "m", "l")
@@ -65,11 +65,10 @@ def idm_accel(
 
 
 def _idm_formula(spacing: Array, speed: Array, dv: Array, params: Array, delta: float) -> Array:
-    xp = ops_for(params)
-    v0, T, s0, a, b = xp.unbind(params)
-    half_inv_sqrt_ab = xp.rsqrt(4.0 * a * b)  # 1 / (2 sqrt(ab))
-    desired_gap = xp.at_least(s0 + speed * xp.addcmul(T, dv, half_inv_sqrt_ab), 0.0)
-    gap_ratio = desired_gap / xp.at_least(spacing, MIN_GAP)
+    v0, T, s0, a, b = params.unbind(-1)
+    half_inv_sqrt_ab = torch.rsqrt(4.0 * a * b)  # 1 / (2 sqrt(ab))
+    desired_gap = (s0 + speed * torch.addcmul(T, dv, half_inv_sqrt_ab)).clamp(min=0.0)
+    gap_ratio = desired_gap / spacing.clamp(min=MIN_GAP)
     ratio = speed / v0
     free = (ratio * ratio) * (ratio * ratio) if delta == 4.0 else ratio**delta
     return a * (1.0 - free - gap_ratio * gap_ratio)
@@ -145,10 +144,9 @@ def equilibrium_gap(speed: float, p: IDMParams, delta: float = DEFAULT_DELTA) ->
 
 def ghr_accel(spacing: Array, speed: Array, dv: Array, params: Array) -> Array:
     """GHR acceleration alpha v^m (v_l − v) / s^l; dv = follower − leader, so (v_l − v) = −dv."""
-    xp = ops_for(params)
-    alpha, m, ell = xp.unbind(params)
-    v = xp.at_least(speed, 0.1)
-    gap = xp.at_least(spacing, MIN_GAP)
+    alpha, m, ell = params.unbind(-1)
+    v = speed.clamp(min=0.1)
+    gap = spacing.clamp(min=MIN_GAP)
     return alpha * v**m * (-dv) / gap**ell
 
 

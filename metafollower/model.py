@@ -21,7 +21,7 @@ import torch
 from torch import nn
 
 from metafollower import kernel
-from metafollower.backend import Array, ops_for
+from metafollower.backend import Array, linear, lstm_cell
 from metafollower.idm import (
     DEFAULT_DELTA,
     IDM_BOUNDS,
@@ -133,7 +133,6 @@ class BoundNet:
     def __init__(self, net: CarFollower, params: dict[str, Array]):
         self.config = net.config
         self.compiled = isinstance(params["w_gates"], np.ndarray)  # serving: `kernel`
-        self.ops = ops_for(params["w_gates"])
         self.w_gates, self.b_gates = params["w_gates"], params["b_gates"]
         self.w_head, self.b_head = params["w_head"], params["b_head"]
         names = ("feat_shift", "feat_scale", "bound_lo", "bound_span")
@@ -150,16 +149,17 @@ class BoundNet:
     def step(
         self, spacing: Array, speed: Array, leader_speed: Array, carry: tuple[Array, Array]
     ) -> tuple[Array, tuple[Array, Array], Array | None]:
-        xp = self.ops
         h, c = carry  # [*, H]
         dv = speed - leader_speed
-        x = xp.addcmul(self.feat_shift, xp.stack([spacing, speed, dv], -1), self.feat_scale)
-        x = xp.broadcast_to(x, (*h.shape[:-1], N_FEATURES))  # [*, 3], normalised
-        h, c = xp.lstm_cell(xp.cat([x, h], -1), c, self.w_gates, self.b_gates)  # [*, H]
-        raw = xp.linear(h, self.w_head, self.b_head)  # [*, P]
+        x = torch.addcmul(self.feat_shift, torch.stack([spacing, speed, dv], -1), self.feat_scale)
+        x = x.expand(*h.shape[:-1], N_FEATURES)  # [*, 3], normalised
+        h, c = lstm_cell(torch.cat([x, h], -1), c, self.w_gates, self.b_gates)  # [*, H]
+        raw = linear(h, self.w_head, self.b_head)  # [*, P]
         if self.config.kind == "lstm":
-            return self.config.accel_limit * xp.tanh(raw[..., 0]), (h, c), None
-        params = xp.addcmul(self.bound_lo, self.bound_span, xp.sigmoid(raw))  # [*, 5] in bounds
+            return self.config.accel_limit * torch.tanh(raw[..., 0]), (h, c), None
+        params = torch.addcmul(
+            self.bound_lo, self.bound_span, torch.sigmoid(raw)
+        )  # [*, 5] in bounds
         return idm_accel(spacing, speed, dv, params, self.config.delta), (h, c), params
 
     def run(self, batch: Batch, *, observed: bool = False, warmup: int | None = None) -> Any:
@@ -223,8 +223,7 @@ class BoundNet:
             accels.append(a)
             if p is not None:
                 params.append(p)
-        xp = self.ops
-        return xp.stack(accels, -1), (xp.stack(params, -2) if params else None)
+        return torch.stack(accels, -1), (torch.stack(params, -2) if params else None)
 
 
 class FixedLaw:

@@ -13,7 +13,7 @@ from typing import Any, Protocol
 import numpy as np
 import torch
 
-from metafollower.backend import Array, ops_for
+from metafollower.backend import Array, ballistic
 from metafollower.events import Event
 
 # Physical limits on the commanded acceleration (m/s²): hard braking and strong acceleration.
@@ -140,7 +140,6 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
     T = batch.steps
     if not 1 <= warmup < T:
         raise ValueError(f"warmup {warmup} must be in [1, {T - 1}] for events of {T} samples")
-    xp = ops_for(batch.spacing)
     dt = batch.dt
     obs_s, obs_v, obs_vl = batch.spacing, batch.follower_speed, batch.leader_speed
     leader_dx = 0.5 * dt * (obs_vl[..., 1:] + obs_vl[..., :-1])  # [*, T-1]
@@ -162,47 +161,41 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
         a, carry, p = policy.step(s, v, obs_vl[..., t], carry)
         if t == warmup - 1:  # parameters may add batch dims (e.g. a calibration population)
             shape = tuple(np.broadcast_shapes(tuple(a.shape), tuple(s.shape)))
-            s, v, a = (
-                xp.broadcast_to(s, shape),
-                xp.broadcast_to(v, shape),
-                xp.broadcast_to(a, shape),
-            )
-        accel_out.append(xp.limit(a, -MAX_DECEL, MAX_ACCEL))  # what the follower does
+            s, v, a = s.expand(shape), v.expand(shape), a.expand(shape)
+        accel_out.append(a.clamp(-MAX_DECEL, MAX_ACCEL))  # what the follower does
         if p is not None:
             params_out.append(p)
         spacing_out.append(s)
         speed_out.append(v)
         if t < T - 1:  # limits and v ≥ 0 inside, with straight-through gradients
-            v, dx = xp.ballistic(v, a, dt, -MAX_DECEL, MAX_ACCEL)
+            v, dx = ballistic(v, a, dt, -MAX_DECEL, MAX_ACCEL)
             s = s + leader_dx[..., t] - dx
     # Events are independent, so stopping a collided event can be done after the loop: the
     # steps it took past its collision are replaced and carry no gradient.
-    sim_s, sim_v = xp.stack(spacing_out, -1), xp.stack(speed_out, -1)
+    sim_s, sim_v = torch.stack(spacing_out, -1), torch.stack(speed_out, -1)
     n_sim = sim_s.shape[-1]
     hit = (sim_s < 0) & batch.mask[..., warmup - 1 :]
     collided = hit.any(-1)
-    first_hit = xp.where(collided, xp.first_true(hit), n_sim)
+    first_hit = torch.where(collided, hit.to(torch.int8).argmax(-1), n_sim)
     if bool(collided.any()):
-        after = xp.arange(n_sim) >= first_hit[..., None]  # [*, T-warmup+1]
-        v_hit = xp.take_last(sim_v, first_hit.clip(max=n_sim - 1))
-        sim_s = xp.where(after, 0.0, sim_s)
-        sim_v = xp.where(after, xp.broadcast_to(v_hit, tuple(sim_v.shape)), sim_v)
-    collision_step = xp.where(collided, first_hit + (warmup - 1), -1)
+        after = torch.arange(n_sim) >= first_hit[..., None]  # [*, T-warmup+1]
+        v_hit = sim_v.gather(-1, first_hit.clip(max=n_sim - 1).unsqueeze(-1))
+        sim_s = torch.where(after, 0.0, sim_s)
+        sim_v = torch.where(after, v_hit.expand(sim_v.shape), sim_v)
+    collision_step = torch.where(collided, first_hit + (warmup - 1), -1)
 
     head = warmup - 1  # replayed observation before the warm-up ends
-    spacing = xp.cat([xp.broadcast_to(obs_s[..., :head], (*shape, head)), sim_s], -1)
-    speed = xp.cat([xp.broadcast_to(obs_v[..., :head], (*shape, head)), sim_v], -1)
-    accel = xp.stack(accel_out, -1)
+    spacing = torch.cat([obs_s[..., :head].expand(*shape, head), sim_s], -1)
+    speed = torch.cat([obs_v[..., :head].expand(*shape, head), sim_v], -1)
+    accel = torch.stack(accel_out, -1)
     if accel.shape[-1] < T:  # stateless policies skipped the early warm-up steps
         missing = T - accel.shape[-1]
-        accel = xp.cat(
-            [xp.broadcast_to(batch.follower_accel[..., :missing], (*shape, missing)), accel], -1
-        )
-    params = xp.stack(params_out, -2) if params_out else None
+        accel = torch.cat([batch.follower_accel[..., :missing].expand(*shape, missing), accel], -1)
+    params = torch.stack(params_out, -2) if params_out else None
     if params is not None and params.shape[-2] < T:
         missing = T - params.shape[-2]
-        pad = xp.broadcast_to(params[..., :1, :], (*params.shape[:-2], missing, params.shape[-1]))
-        params = xp.cat([pad, params], -2)
+        pad = params[..., :1, :].expand(*params.shape[:-2], missing, params.shape[-1])
+        params = torch.cat([pad, params], -2)
     return Rollout(spacing, speed, accel, params, collided, collision_step, warmup)
 
 

@@ -110,11 +110,11 @@ def test_padded_events_score_only_their_own_samples() -> None:
 
 def test_limits_pass_gradients_straight_through() -> None:
     """At standstill with braking commanded, and beyond the limits, the gradient survives."""
-    from metafollower.backend import TorchOps
+    from metafollower.backend import ballistic
 
     v = torch.tensor([0.0, 10.0, 10.0], requires_grad=True)
     a = torch.tensor([-3.0, -20.0, 0.5], requires_grad=True)
-    v_next, dx = TorchOps.ballistic(v, a, 0.1, -9.0, 5.0)
+    v_next, dx = ballistic(v, a, 0.1, -9.0, 5.0)
     assert v_next.tolist() == pytest.approx([0.0, 9.1, 10.05])  # exact values: stop, limit
     (v_next.sum() + dx.sum()).backward()
     assert a.grad.tolist() == pytest.approx([0.1 + 0.005] * 3)
