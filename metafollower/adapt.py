@@ -105,7 +105,7 @@ def adapt(
     compiled = support.numpy() if not differentiable and not batched else None
     for _ in range(steps):
         if compiled is not None:
-            value, raw = _compiled_loss_and_grads(model, fast, compiled, config.loss, names)
+            value, raw = compiled_loss_and_grads(model, fast, compiled, config.loss, names)
             losses.append(value)
         else:
             loss = support_loss(model, fast, support, config.loss)
@@ -123,7 +123,7 @@ def adapt(
     return fast, losses
 
 
-def _compiled_loss_and_grads(
+def compiled_loss_and_grads(
     model: CarFollower, params: Params, support: Batch, loss: str, names: list[str]
 ) -> tuple[float, list[torch.Tensor]]:
     """`support_loss` and its gradient for the named tensors, from `kernel` (NumPy batch)."""

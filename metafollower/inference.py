@@ -1,8 +1,8 @@
 """Serving-side use of the model: one-step prediction from a history, and rollouts.
 
 Both bind a driver's weights to the network explicitly (thread-safe: the module itself is
-never modified), and the rollout is the trainer's closed-loop simulator. Small batches run
-through the compiled loop of `kernel` (NumPy weights), the same numbers as torch's.
+never modified), and the rollout is the trainer's closed-loop simulator, run through the
+compiled loop of `kernel` (NumPy weights): the same numbers as torch's.
 """
 
 from __future__ import annotations

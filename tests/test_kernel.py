@@ -8,11 +8,11 @@ import pytest
 import torch
 
 from metafollower import kernel
-from metafollower.adapt import AdaptConfig, adapt, support_loss
+from metafollower.adapt import AdaptConfig, adapt, compiled_loss_and_grads, support_loss
 from metafollower.backend import to_numpy
 from metafollower.inference import History, Weights, predict, rollout
 from metafollower.model import CarFollower, ModelConfig
-from metafollower.simulate import MAX_ACCEL, MAX_DECEL, Batch
+from metafollower.simulate import Batch
 
 # float32 on both sides; differences come from operation order only
 SPACING_ATOL_M = 1e-3
@@ -144,22 +144,12 @@ def test_compiled_gradient_matches_autograd(kind: str, loss: str, synthetic_even
         assert model.bind(params).run(batch).collided[-1]  # the collision's rule is covered
     ref_loss = support_loss(model, params, batch, loss)
     ref = torch.autograd.grad(ref_loss, list(params.values()))
-    net = model.bind(to_numpy(params)).kernel_net()
-    nb = batch.numpy()
-    value, grads = kernel.loss_and_grad(
-        net,
-        kernel.Limits(batch.dt, -MAX_DECEL, MAX_ACCEL),
-        nb.spacing,
-        nb.follower_speed,
-        nb.leader_speed,
-        nb.mask,
-        warmup=model.config.history,
-        rmse=loss == "spacing_rmse",
-    )
+    names = list(params)
+    value, grads = compiled_loss_and_grads(model, params, batch.numpy(), loss, names)
     assert value == pytest.approx(float(ref_loss.detach()), rel=LOSS_RTOL)
-    for name, g in zip(params, ref, strict=True):
+    for name, got, g in zip(names, grads, ref, strict=True):
         scale = float(g.abs().max()) + 1e-12
-        np.testing.assert_allclose(grads[name], g.numpy(), atol=GRAD_RTOL * scale)
+        np.testing.assert_allclose(got.numpy(), g.numpy(), atol=GRAD_RTOL * scale, err_msg=name)
 
 
 def test_plain_adaptation_takes_the_same_steps_as_autograd(
