@@ -22,7 +22,9 @@ from metafollower.simulate import MAX_ACCEL, MAX_DECEL, Batch, spacing_mse
 
 Params = dict[str, torch.Tensor]
 HEAD = ("w_head", "b_head")  # the layer that outputs the IDM parameters
-AdaptScope = Literal["all", "head"]
+# What the inner loop moves: every weight, the head, or the head's bias alone: the driver's
+# own IDM parameters (v0, T, s0 exactly; a, b, k_dv as offsets of what the LSTM varies).
+AdaptScope = Literal["all", "head", "bias"]
 
 
 @dataclass(frozen=True)
@@ -30,9 +32,9 @@ class AdaptConfig:
     """Inner-loop hyper-parameters; stored in the artifact and used verbatim by the service."""
 
     steps: int = 5
-    lr: float = 1e-3
+    lr: float = 1e-3  # the inner rate; with learned_lr, the rates' starting value
     grad_clip: float = 10.0  # max global grad norm per driver and step
-    scope: AdaptScope = "all"  # which tensors move: every weight, or only the IDM head
+    scope: AdaptScope = "all"  # which tensors move (see AdaptScope)
     # inner loss over the support events: "spacing_mse" (closed-loop, m², the headline metric)
     # or "spacing_rmse" (mean of per-event RMSE, m: less dominated by one diverging event)
     loss: Literal["spacing_mse", "spacing_rmse"] = "spacing_mse"
@@ -51,6 +53,8 @@ class AdaptConfig:
 def adapted_names(model: CarFollower, scope: AdaptScope) -> list[str]:
     """The tensors the inner loop moves: every weight, or only the head's."""
     names = [n for n, _ in model.named_parameters()]
+    if scope == "bias":
+        return ["b_head"]
     return [n for n in names if n in HEAD] if scope == "head" else names
 
 
@@ -80,6 +84,7 @@ def adapt(
     first_order: bool = False,
     steps: int | None = None,
     inner_lrs: Params | None = None,
+    record: list[Params] | None = None,
 ) -> tuple[Params, list[float]]:
     """Run the inner loop; returns the adapted params and the support loss before each step.
 
@@ -88,7 +93,8 @@ def adapt(
     differentiable=False: plain adaptation (no graph kept). differentiable=True: MAML, with
     second-order gradients unless first_order (then the outer gradient flows through the
     identity path only, i.e. first-order MAML). `inner_lrs` (Meta-SGD) replaces the scalar
-    rate by one rate per weight, shaped like the weights.
+    rate by one rate per weight, shaped like the weights. `record` receives each step's
+    (clipped) gradient of the adapted tensors: first-order MAML's rate gradient needs them.
     """
     if config.learned_lr and inner_lrs is None:
         raise ValueError("this adaptation uses learned inner rates (Meta-SGD): pass inner_lrs")
@@ -114,6 +120,8 @@ def adapt(
                 torch.autograd.grad(loss.sum(), [fast[n] for n in names], create_graph=create_graph)
             )
         grads = clip_grads(raw, config.grad_clip, batched=batched)
+        if record is not None:
+            record.append({n: g.detach() for n, g in zip(names, grads, strict=True)})
         for n, g in zip(names, grads, strict=True):
             lr = inner_lrs[n] if inner_lrs is not None else config.lr
             updated = fast[n] - lr * g
@@ -139,6 +147,8 @@ def compiled_loss_and_grads(
         warmup=model.config.history,
         rmse=loss == "spacing_rmse",
     )
+    # the static head outputs read the bias only: their w_head columns get no gradient
+    grads["w_head"] = grads["w_head"] * model.get_buffer("head_mask").numpy()
     return value, [torch.from_numpy(grads[n]).to(params[n].dtype) for n in names]
 
 

@@ -27,6 +27,22 @@ GHR_BOUNDS: dict[str, tuple[float, float]] = {
     "m": (-1.0, 2.0),
     "l": (-1.0, 3.0),
 }
+# The network's physics head: IDM's five parameters plus a relative-speed gain k_dv (1/s), the
+# linear response to the speed difference that GHR-like data reward (see `relative_speed_term`).
+HEAD_PARAM_NAMES = (*IDM_PARAM_NAMES, "k_dv")
+# Its bounds: physical ranges of a car's behaviour, narrower than the calibration's where the
+# calibration's edges are not physical (a = 0.1 m/s² cannot merge; T = 0.1 s is no gap).
+HEAD_BOUNDS: dict[str, tuple[float, float]] = {
+    "v0": (5.0, 45.0),
+    "T": (0.3, 4.0),
+    "s0": (0.5, 10.0),
+    "a": (0.3, 4.0),
+    "b": (0.5, 6.0),
+    "k_dv": (0.0, 2.0),
+}
+# What fixes the equilibrium gap (s0 + vT) / sqrt(1 − (v/v0)^δ): per driver, not per step, so
+# that a rollout behind a steady leader settles to a gap that depends on the speed alone.
+STATIC_PARAM_NAMES = ("v0", "T", "s0")
 DEFAULT_DELTA = 4.0
 MIN_GAP = 0.1  # m; keeps 1/s finite while a collision is being detected
 
@@ -140,6 +156,18 @@ def equilibrium_gap(speed: float, p: IDMParams, delta: float = DEFAULT_DELTA) ->
     if free >= 1.0:
         return math.inf
     return (p.s0 + speed * p.T) / math.sqrt(1.0 - free)
+
+
+def relative_speed_term(spacing: Array, speed: Array, dv: Array, params: Array) -> Array:
+    """−k_dv · dv · w with w = min(1, (s0 + vT) / s): params [..., 6] in HEAD_PARAM_NAMES order.
+
+    A linear response to the speed difference, as GHR's, that fades with the gap beyond the
+    desired one (a leader far ahead does not make anyone brake) and vanishes when dv = 0, so
+    the equilibrium gap stays IDM's. Plain torch operations: autograd differentiates it twice.
+    """
+    T, s0, k = params[..., 1], params[..., 2], params[..., 5]
+    weight = torch.clamp((s0 + speed * T) / spacing.clamp(min=MIN_GAP), max=1.0)
+    return -k * dv * weight
 
 
 def ghr_accel(spacing: Array, speed: Array, dv: Array, params: Array) -> Array:

@@ -65,14 +65,18 @@ def window_length(n: int, history: int) -> int:
 def predict(
     model: CarFollower, weights: Weights, histories: Sequence[History], *, dt: float
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """Acceleration [B] after each history, and the IDM parameters [B, 5] (LSTM-IDM).
+    """Acceleration [B] after each history, and the head parameters [B, P] (LSTM-IDM).
 
     The network reads the history as it reads a warm-up: a history of exactly the window L
     is the situation of the first simulated step in training. Histories are grouped by
     length, so one history's answer never depends on the others sent with it.
     """
     accel = np.zeros(len(histories), dtype=np.float64)
-    idm = np.zeros((len(histories), 5)) if model.config.kind == "lstm_idm" else None
+    idm = (
+        np.zeros((len(histories), model.config.head_size))
+        if model.config.kind == "lstm_idm"
+        else None
+    )
     groups: dict[int, list[int]] = {}
     for i, h in enumerate(histories):
         groups.setdefault(window_length(len(h), model.config.history), []).append(i)
@@ -144,3 +148,46 @@ def rollout(
     )
     result = model.bind(weights.arrays).run(batch, warmup=w)
     return result, start
+
+
+@dataclass(frozen=True)
+class Settled:
+    """A rollout behind a leader at constant speed: where the gap ends and how still it is."""
+
+    speed: float
+    start_gap: float
+    gap: float  # m, at the end
+    drift: float  # m, |gap change| over the last 10 s
+    min_gap: float  # m, over the whole rollout
+    collided: bool
+
+
+def settle(
+    model: CarFollower,
+    weights: Weights,
+    *,
+    speed: float,
+    start_gap: float,
+    seconds: float = 120.0,
+    dt: float = 0.1,
+) -> Settled:
+    """Follow a leader at a constant `speed` from `start_gap` (follower at the same speed)."""
+    n = round(seconds / dt) + 1
+    result, start = rollout(
+        model,
+        weights,
+        leader_speed=[speed] * n,
+        dt=dt,
+        initial_spacing=start_gap,
+        initial_speed=speed,
+    )
+    gaps = np.asarray(result.spacing[0, start:], dtype=np.float64)
+    last = round(10.0 / dt)
+    return Settled(
+        speed=speed,
+        start_gap=start_gap,
+        gap=float(gaps[-1]),
+        drift=float(gaps[-last:].max() - gaps[-last:].min()),
+        min_gap=float(gaps.min()),
+        collided=bool(np.asarray(result.collided).any()),
+    )

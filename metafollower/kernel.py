@@ -45,11 +45,12 @@ class Net(NamedTuple):
     bh: np.ndarray  # [P]
     shift: np.ndarray  # [3]: x_norm = x * scale + shift
     scale: np.ndarray  # [3]
-    lo: np.ndarray  # [5] IDM bounds: lo + span * sigmoid(raw)
-    span: np.ndarray  # [5]
+    lo: np.ndarray  # [P] head bounds: lo + span * sigmoid(raw)
+    span: np.ndarray  # [P]
     kind: int  # KIND_LSTM_IDM or KIND_LSTM
     delta: float  # IDM acceleration exponent
     accel_limit: float  # "lstm" output bound
+    relative_gain: bool  # P = 6: IDM + the relative-speed term of parameter 5 (k_dv)
 
 
 class Limits(NamedTuple):
@@ -148,9 +149,18 @@ def _net_step(net, s, v, vl, state, p_out):
             raw[j] += hk * net.wh[k, j]
     if net.kind == KIND_LSTM:
         return net.accel_limit * math.tanh(raw[0])
-    for j in range(5):
+    for j in range(raw.shape[0]):
         p_out[j] = net.lo[j] + net.span[j] * _sigmoid(raw[j])
-    return _idm(s, v, dv, p_out, net.delta)
+    return _accel(s, v, dv, p_out, net)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _accel(s, v, dv, p, net):
+    """The head's acceleration: IDM, plus the relative-speed term (`idm.relative_speed_term`)."""
+    a = _idm(s, v, dv, p, net.delta)
+    if net.relative_gain:
+        a -= p[5] * dv * min((p[2] + v * p[1]) / max(s, MIN_GAP), 1.0)
+    return a
 
 
 @njit(cache=True, fastmath=True, inline="always")
@@ -261,7 +271,7 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
     G = np.empty((T, 4 * H), np.float32)  # gate activations i, f, o, g
     TC = np.empty((T, H), np.float32)  # tanh(c) after step t
     ACT = np.empty((T, P), np.float32)  # head activations: sigmoid(raw) or tanh(raw)
-    PP = np.empty((T, 5), np.float32)  # IDM parameters
+    PP = np.empty((T, P), np.float32)  # head parameters
     S = np.empty(T, np.float32)  # the state each step reads
     V = np.empty(T, np.float32)
     z = np.empty(4 * H, np.float32)
@@ -312,10 +322,10 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
                 ACT[t, 0] = math.tanh(graw[0])
                 a = net.accel_limit * ACT[t, 0]
             else:
-                for j in range(5):
+                for j in range(P):
                     ACT[t, j] = _sigmoid(graw[j])
                     PP[t, j] = net.lo[j] + net.span[j] * ACT[t, j]
-                a = _idm(s, v, dv, PP[t], net.delta)
+                a = _accel(s, v, dv, PP[t], net)
             if warmup - 1 <= t < T - 1:
                 s, v = _ballistic(s, v, a, obs_vl[e, t], obs_vl[e, t + 1], lim)
         hit = T
@@ -379,12 +389,28 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
                 d_p2 = g_star
                 d_p3 = ga * (1.0 - rd - q * q) - 0.5 * g_k * kk / aa
                 d_p4 = -0.5 * g_k * kk / bb
+                if net.relative_gain:  # −k dv w, w = min(1, (s0 + vT) / gap)
+                    kg = PP[t, 5]
+                    lin = s0 + v * T_
+                    w_ = lin / gap
+                    if w_ < 1.0:
+                        g_w = -kg * dv * ga
+                        g_lin = g_w / gap
+                        d_p2 += g_lin
+                        d_p1 += g_lin * v
+                        gv += g_lin * T_
+                        if s > MIN_GAP:
+                            gs += g_w * (-w_ / gap)
+                    else:
+                        w_ = 1.0
+                    graw[5] = -dv * w_ * ga
+                    gv += -kg * w_ * ga  # through dv
                 graw[0] = d_p0
                 graw[1] = d_p1
                 graw[2] = d_p2
                 graw[3] = d_p3
                 graw[4] = d_p4
-                for j in range(5):
+                for j in range(P):
                     graw[j] *= net.span[j] * ACT[t, j] * (1.0 - ACT[t, j])
             for k in range(H):
                 hk = G[t, 2 * H + k] * TC[t, k]
@@ -435,14 +461,14 @@ def _f32(x: np.ndarray) -> np.ndarray:
 
 
 def _outputs(net: Net, B: int, T: int) -> tuple[np.ndarray, np.ndarray]:
-    P = 5 if net.kind == KIND_LSTM_IDM else 1
+    P = net.bh.shape[0]
     return np.empty((B, T), np.float32), np.zeros((B, T, P), np.float32)
 
 
 def rollout(
     net: Net, lim: Limits, spacing, speed, leader_speed, mask, *, warmup: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
-    """Closed loop over [B, T]: spacing, speed, acceleration, parameters [B, T, 5] or None
+    """Closed loop over [B, T]: spacing, speed, acceleration, parameters [B, T, P] or None
     (the plain LSTM), and each event's collision step (-1 when none)."""
     s, v, vl = _f32(spacing), _f32(speed), _f32(leader_speed)
     B, T = s.shape
@@ -493,13 +519,14 @@ def warm_up() -> None:
     net = Net(
         np.zeros((3 + H, 4 * H), np.float32),
         np.zeros(4 * H, np.float32),
-        np.zeros((H, 5), np.float32),
-        np.zeros(5, np.float32),
+        np.zeros((H, 6), np.float32),
+        np.zeros(6, np.float32),
         *(np.ones(3, np.float32), np.ones(3, np.float32)),
-        *(np.ones(5, np.float32), np.ones(5, np.float32)),
+        *(np.ones(6, np.float32), np.ones(6, np.float32)),
         KIND_LSTM_IDM,
         4.0,
         5.0,
+        True,
     )
     for batch in (1, PARALLEL_MIN_BATCH):
         x = np.full((batch, 4), 10.0, np.float32)

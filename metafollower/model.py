@@ -1,8 +1,12 @@
 """The MetaFollower network: an LSTM cell that outputs time-varying IDM parameters.
 
 Two kinds share one cell:
-- "lstm_idm" (PIDL, the paper's model): the head gives the five IDM parameters, squashed into
-  their physical bounds; the IDM formula turns them into an acceleration.
+- "lstm_idm" (PIDL, the paper's model): the head gives the IDM parameters and a relative-speed
+  gain, squashed into their physical bounds; IDM plus the gain's linear response turn them
+  into an acceleration. The parameters that fix the equilibrium gap (v0, T, s0) come from the
+  head's bias alone: they are the driver's, constant in time, so a rollout behind a steady
+  leader settles to a gap that depends on the speed and the driver, never on elapsed time.
+  The LSTM varies the dynamic ones (a, b, k_dv), which shape the approach, not the gap.
 - "lstm": the head gives the acceleration directly (bounded by tanh).
 
 The cell is written with plain matmuls so that every parameter may carry a leading
@@ -24,12 +28,13 @@ from metafollower import kernel
 from metafollower.backend import Array, linear, lstm_cell
 from metafollower.idm import (
     DEFAULT_DELTA,
-    IDM_BOUNDS,
-    IDM_PARAM_NAMES,
+    HEAD_BOUNDS,
+    STATIC_PARAM_NAMES,
     IDMParams,
     bounds_tensors,
     ghr_accel,
     idm_accel,
+    relative_speed_term,
     unsquash,
 )
 from metafollower.simulate import MAX_ACCEL, MAX_DECEL, Batch, Rollout, rollout
@@ -51,15 +56,28 @@ class ModelConfig:
     accel_limit: float = 5.0  # m/s², "lstm" output bound
     feature_mean: tuple[float, float, float] = (20.0, 15.0, 0.0)
     feature_std: tuple[float, float, float] = (10.0, 7.0, 1.0)
-    bounds: dict[str, tuple[float, float]] = field(default_factory=lambda: dict(IDM_BOUNDS))
+    # the head's parameters, in order (the first five are IDM's; "k_dv" adds the gain)
+    bounds: dict[str, tuple[float, float]] = field(default_factory=lambda: dict(HEAD_BOUNDS))
+    static_params: tuple[str, ...] = STATIC_PARAM_NAMES  # per driver, not per step
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return tuple(self.bounds) if self.kind == "lstm_idm" else ()
 
     @property
     def head_size(self) -> int:
-        return len(IDM_PARAM_NAMES) if self.kind == "lstm_idm" else 1
+        return len(self.bounds) if self.kind == "lstm_idm" else 1
+
+    def head_mask(self) -> torch.Tensor:
+        """[P]: 1 where the LSTM moves a head output, 0 where the bias alone sets it."""
+        if self.kind != "lstm_idm":
+            return torch.ones(1)
+        return torch.tensor([0.0 if n in self.static_params else 1.0 for n in self.bounds])
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["bounds"] = {k: list(v) for k, v in self.bounds.items()}
+        d["static_params"] = list(self.static_params)
         return d
 
     @classmethod
@@ -68,6 +86,7 @@ class ModelConfig:
         d["feature_mean"] = tuple(d["feature_mean"])
         d["feature_std"] = tuple(d["feature_std"])
         d["bounds"] = {k: (float(v[0]), float(v[1])) for k, v in d["bounds"].items()}
+        d["static_params"] = tuple(d["static_params"])
         return cls(**d)
 
 
@@ -88,6 +107,7 @@ class CarFollower(nn.Module):
         lo, hi = bounds_tensors(config.bounds)
         self.register_buffer("bound_lo", lo, persistent=False)
         self.register_buffer("bound_span", hi - lo, persistent=False)
+        self.register_buffer("head_mask", config.head_mask(), persistent=False)
         self.reset_parameters(init_idm or TYPICAL_IDM)
 
     def reset_parameters(self, init_idm: IDMParams) -> None:
@@ -98,8 +118,16 @@ class CarFollower(nn.Module):
             self.b_gates.zero_()
             self.b_gates[H : 2 * H] = 1.0  # forget gate (i, f, o, g order) open by default
             self.w_head.uniform_(-0.1 * k, 0.1 * k)  # start near the head bias
+            self.w_head.mul_(self.get_buffer("head_mask"))
             if self.config.kind == "lstm_idm":
-                self.b_head.copy_(unsquash(init_idm.as_tensor(), self.config.bounds))
+                start = init_idm.as_dict() | {"k_dv": 0.3}
+                lo, hi = bounds_tensors(self.config.bounds)
+                values = torch.tensor([start[n] for n in self.config.bounds])
+                # inside the bounds, off the sigmoid's flat tails, where gradients still move it
+                values = torch.minimum(
+                    torch.maximum(values, lo + 0.05 * (hi - lo)), hi - 0.05 * (hi - lo)
+                )
+                self.b_head.copy_(unsquash(values, self.config.bounds))
             else:
                 self.b_head.zero_()
 
@@ -135,12 +163,14 @@ class BoundNet:
         self.compiled = isinstance(params["w_gates"], np.ndarray)  # serving: `kernel`
         self.w_gates, self.b_gates = params["w_gates"], params["b_gates"]
         self.w_head, self.b_head = params["w_head"], params["b_head"]
-        names = ("feat_shift", "feat_scale", "bound_lo", "bound_span")
+        names = ("feat_shift", "feat_scale", "bound_lo", "bound_span", "head_mask")
         buffers: dict[str, Array] = {n: net.get_buffer(n) for n in names}
         if self.compiled:
             buffers = {n: b.numpy() for n, b in buffers.items()}
         self.feat_shift, self.feat_scale = buffers["feat_shift"], buffers["feat_scale"]
         self.bound_lo, self.bound_span = buffers["bound_lo"], buffers["bound_span"]
+        self.head_mask = buffers["head_mask"]
+        self.relative_gain = self.config.kind == "lstm_idm" and "k_dv" in self.config.bounds
 
     def initial_carry(self, shape: tuple[int, ...]) -> tuple[Array, Array]:
         zeros = self.w_gates.new_zeros(*shape, self.config.hidden)
@@ -154,13 +184,17 @@ class BoundNet:
         x = torch.addcmul(self.feat_shift, torch.stack([spacing, speed, dv], -1), self.feat_scale)
         x = x.expand(*h.shape[:-1], N_FEATURES)  # [*, 3], normalised
         h, c = lstm_cell(torch.cat([x, h], -1), c, self.w_gates, self.b_gates)  # [*, H]
-        raw = linear(h, self.w_head, self.b_head)  # [*, P]
         if self.config.kind == "lstm":
+            raw = linear(h, self.w_head, self.b_head)  # [*, 1]
             return self.config.accel_limit * torch.tanh(raw[..., 0]), (h, c), None
+        raw = linear(h, self.w_head * self.head_mask, self.b_head)  # [*, P]; static: bias only
         params = torch.addcmul(
             self.bound_lo, self.bound_span, torch.sigmoid(raw)
-        )  # [*, 5] in bounds
-        return idm_accel(spacing, speed, dv, params, self.config.delta), (h, c), params
+        )  # [*, P] in bounds
+        accel = idm_accel(spacing, speed, dv, params[..., :5], self.config.delta)
+        if self.relative_gain:
+            accel = accel + relative_speed_term(spacing, speed, dv, params)
+        return accel, (h, c), params
 
     def run(self, batch: Batch, *, observed: bool = False, warmup: int | None = None) -> Any:
         warmup = self.config.history if warmup is None else warmup
@@ -177,9 +211,10 @@ class BoundNet:
             return np.ascontiguousarray(x, dtype=np.float32)
 
         return kernel.Net(
-            f32(self.w_gates), f32(self.b_gates), f32(self.w_head), f32(self.b_head),
-            f32(self.feat_shift), f32(self.feat_scale), f32(self.bound_lo), f32(self.bound_span),
-            kind, float(self.config.delta), float(self.config.accel_limit),
+            f32(self.w_gates), f32(self.b_gates), f32(self.w_head * self.head_mask),
+            f32(self.b_head), f32(self.feat_shift), f32(self.feat_scale), f32(self.bound_lo),
+            f32(self.bound_span), kind, float(self.config.delta), float(self.config.accel_limit),
+            bool(self.relative_gain),
         )  # fmt: skip
 
     def _compiled(self, batch: Batch, *, observed: bool, warmup: int) -> Any:
@@ -248,3 +283,19 @@ class FixedLaw:
         if self.kind == "idm":
             return idm_accel(spacing, speed, dv, self.params, self.delta), None, None
         return ghr_accel(spacing, speed, dv, self.params), None, None
+
+
+def static_params(model: CarFollower, params: dict[str, Array]) -> dict[str, float]:
+    """The head parameters that the bias alone sets (v0, T, s0 by default): the driver's own."""
+    cfg = model.config
+    lo, hi = bounds_tensors(cfg.bounds)
+    values = lo + (hi - lo) * torch.sigmoid(torch.as_tensor(params["b_head"]).float())
+    return {n: float(values[i]) for i, n in enumerate(cfg.bounds) if n in cfg.static_params}
+
+
+def equilibrium_gap_of(model: CarFollower, params: dict[str, Array], speed: float) -> float:
+    """The gap a driver settles at behind a leader at constant `speed`, from its head: where
+    IDM's acceleration is 0 with dv = 0 (the relative-speed term vanishes there)."""
+    p = static_params(model, params)
+    free = (speed / p["v0"]) ** model.config.delta
+    return math.inf if free >= 1.0 else (p["s0"] + speed * p["T"]) / math.sqrt(1.0 - free)

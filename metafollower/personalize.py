@@ -52,6 +52,13 @@ def windows_batch(events: list[Event], *, min_len: int, cap: int) -> Batch | Non
     return Batch.from_events(windows[-cap:]) if windows else None
 
 
+def adaptation_batch(events: list[Event], config: AdaptConfig, *, min_len: int) -> Batch | None:
+    """The support the inner loop reads: the events the guard does not hold out, cut to the
+    trained window, the newest `max_events` of them. Meta-training's inner loop reads the same."""
+    adapt_events, _ = split_for_guard(events, config.validation_share)
+    return windows_batch(adapt_events, min_len=min_len, cap=config.max_events)
+
+
 def _loss(model: CarFollower, params: Params, batch: Batch) -> float:
     """Mean closed-loop spacing MSE, on the compiled loop (no gradient needed, far faster)."""
     arrays = batch.numpy()
@@ -75,8 +82,8 @@ def personalize(
     """
     started = time.perf_counter()
     min_len = model.config.history + 1
-    adapt_events, validation_events = split_for_guard(events, config.validation_share)
-    support = windows_batch(adapt_events, min_len=min_len, cap=config.max_events)
+    _, validation_events = split_for_guard(events, config.validation_share)
+    support = adaptation_batch(events, config, min_len=min_len)
     if support is None:
         raise ValueError(
             f"no event is longer than the model's window ({model.config.history} samples)"

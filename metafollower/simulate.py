@@ -90,6 +90,8 @@ class Batch:
 
     def numpy(self) -> Batch:
         """The same batch as NumPy arrays (float32), for the compiled serving loop."""
+        if isinstance(self.spacing, np.ndarray):
+            return self
         s, v, vl, a, m = (getattr(self, f).numpy() for f in _TENSOR_FIELDS)
         return Batch(s, v, vl, a, m, self.dt)
 

@@ -24,6 +24,28 @@ POPULATION = {
 }
 
 
+# Drivers for the identification check: the desired time gap spans timid to tight (0.8–2.5 s)
+# and the other parameters vary too, so a model has to tell them apart from data alone.
+IDENTIFICATION_RANGES = {
+    "v0": (28.0, 38.0),
+    "T": (0.8, 2.5),
+    "s0": (1.0, 4.0),
+    "a": (0.8, 2.0),
+    "b": (1.2, 2.5),
+}
+
+
+def identification_drivers(n: int, *, seed: int) -> list[IDMParams]:
+    """n drivers with parameters drawn uniformly from IDENTIFICATION_RANGES."""
+    rng = np.random.default_rng(seed)
+    return [
+        IDMParams(
+            **{k: float(rng.uniform(lo, hi)) for k, (lo, hi) in IDENTIFICATION_RANGES.items()}
+        )
+        for _ in range(n)
+    ]
+
+
 def sample_driver(rng: np.random.Generator) -> IDMParams:
     values = {}
     for name in IDM_PARAM_NAMES:
@@ -80,17 +102,22 @@ def generate(
     spacing_noise: float = 0.05,
     speed_noise: float = 0.03,
     driver: IDMParams | None = None,
+    params: list[IDMParams] | None = None,
+    prefix: str = "syn",
 ) -> list[Event]:
     """Events of `drivers` synthetic drivers, each driver's events in chronological order.
 
-    `driver` fixes every driver's base IDM parameters instead of drawing them.
+    `driver` fixes every driver's base IDM parameters instead of drawing them; `params` gives
+    each driver its own (then `drivers` is its length). Driver ids are PREFIX + index + "@idm".
     """
     rng = np.random.default_rng(seed)
     steps = round(seconds / dt)
     out: list[Event] = []
+    if params is not None:
+        drivers = len(params)
     for d in range(drivers):
         drawn = sample_driver(rng)
-        base = driver or drawn
+        base = params[d] if params is not None else (driver or drawn)
         vl = np.stack([leader_profile(rng, steps, dt) for _ in range(events_per_driver)])
         v_f0 = np.clip(vl[:, 0] + rng.normal(0.0, 1.0, events_per_driver), 0.0, None)
         s0 = np.array([equilibrium_gap(float(v), base) for v in v_f0])
@@ -126,7 +153,7 @@ def generate(
             obs_v = np.clip(speed[e] + rng.normal(0.0, speed_noise, steps), 0.0, None)
             out.append(
                 Event(
-                    driver_id=f"syn{d:02d}@idm",
+                    driver_id=f"{prefix}{d:02d}@idm",
                     event_id=f"e{e:03d}",
                     dt=dt,
                     spacing=obs_s,

@@ -107,7 +107,7 @@ def test_predict_does_not_depend_on_the_other_histories(
     alone = [predict(small_model, weights, [h], dt=0.1)[0][0] for h in histories[:6]]
     together, idm = predict(small_model, weights, histories, dt=0.1)
     np.testing.assert_allclose(together[:6], alone, atol=ACCEL_ATOL)
-    assert idm is not None and idm.shape == (len(histories), 5)
+    assert idm is not None and idm.shape == (len(histories), small_model.config.head_size)
     # the last step of the observed pass in torch gives the same answer
     h = histories[0]
     b = Batch.from_events([synthetic_events[0]], length=10)

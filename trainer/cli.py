@@ -36,11 +36,19 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--meta-batch", type=int, help="drivers per MAML outer step")
     g.add_argument("--inner-steps", type=int, help="K, inner SGD steps (also used by the service)")
     g.add_argument("--inner-lr", type=float, help="α, inner SGD rate")
-    g.add_argument("--scope", choices=["all", "head"], help="tensors the inner loop adapts")
     g.add_argument(
-        "--learned-lr", action="store_true", default=None, help="Meta-SGD per-weight inner rates"
+        "--scope", choices=["all", "head", "bias"], help="tensors the inner loop adapts (bias)"
     )
-    g.add_argument("--first-order", action="store_true", default=None, help="first-order MAML")
+    g.add_argument(
+        "--learned-lr",
+        action=argparse.BooleanOptionalAction,
+        help="Meta-SGD per-weight inner rates (on)",
+    )
+    g.add_argument(
+        "--first-order",
+        action=argparse.BooleanOptionalAction,
+        help="first-order MAML on the compiled loop (on); --no-first-order: second order, torch",
+    )
     g.add_argument("--scratch-iters", type=int, help="Adam steps of the no-pre-train LSTM")
     g.add_argument("--finetune-steps", type=int, help="Adam steps of the fine-tune baselines")
 
@@ -123,6 +131,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--models", nargs="+", help="subset of the eight rows")
     _add_train_options(p)
 
+    p = sub.add_parser(
+        "identify", help="synthetic drivers with known IDM parameters: is each one identified?"
+    )
+    p.add_argument("--out", required=True, help="report prefix (PREFIX.json, PREFIX.md)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--train-drivers", type=int, default=60)
+    p.add_argument("--test-drivers", type=int, default=24)
+    p.add_argument("--support-events", type=int, default=12, help="per test driver (12)")
+    p.add_argument("--quick", action="store_true", help="few iterations (smoke runs)")
+    _add_train_options(p)
+
     p = sub.add_parser("style", help="driving-style heat maps, dominant modes and distances")
     p.add_argument("--events", required=True, help="canonical events file")
     p.add_argument("--out", required=True, help="directory for the PNGs and style.json")
@@ -170,17 +189,12 @@ def cmd_synth(args: argparse.Namespace) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> None:
-    import numpy as np
     import torch
 
-    from metafollower.adapt import InnerRates
     from metafollower.artifact import save_artifact
-    from metafollower.idm import IDMParams
-    from metafollower.simulate import Batch
     from metafollower.synthetic import generate
-    from trainer.calibrate import calibrate
     from trainer.evaluate import QUICK, EvalConfig
-    from trainer.training import build_model, make_tasks, meta_train, pretrain, split_validation
+    from trainer.training import train_network
 
     base = QUICK if args.quick else EvalConfig()
     tc = _train_config(args, base.train)
@@ -196,43 +210,53 @@ def cmd_train(args: argparse.Namespace) -> None:
             raise EventsError(f"{args.metrics}: not an evaluate report ({e})") from None
     torch.manual_seed(args.seed)
     started = time.perf_counter()
-    pool = Batch.from_events(events)
     print(f"{summarize(events)['drivers']} drivers, {len(events)} events from {source}")
-    idm = calibrate("idm", pool, warmup=tc.history, seed=args.seed, config=base.pooled_de)
-    print(f"pooled IDM: {idm.params} (spacing MSE {idm.loss:.2f} m²)")
-    model = build_model(args.kind, events, tc, init_idm=IDMParams(**idm.params), seed=args.seed)
-    pre = pretrain(model, pool, tc, seed=args.seed, progress=True)
-    print(f"pre-trained: spacing MSE {np.mean(pre[-20:]):.2f} m² (last 20 batches)")
-    rates = InnerRates(model, tc.adapt) if tc.adapt.learned_lr else None
-    train_tasks, val_tasks = split_validation(
-        make_tasks(group_by_driver(events)), share=tc.validation_share, seed=args.seed
+    trained = train_network(
+        args.kind,
+        group_by_driver(events),
+        tc,
+        seed=args.seed,
+        pooled_de=base.pooled_de,
+        progress=True,
     )
-    hist = meta_train(
-        model, train_tasks, tc, seed=args.seed, progress=True, rates=rates, validation=val_tasks
-    )
-    inner_lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
-    final = float(np.mean(hist["query_loss"][-5:])) if hist["query_loss"] else None
-    print(f"meta-trained: adapted query spacing MSE {final} m² (last 5 outer steps)")
+    info = trained.info
+    model, inner_lrs = trained.model, trained.inner_lrs
+    print(f"pooled IDM: {trained.pooled_idm}; pre-trained: {info['pretrain_final_loss']:.2f} m²")
+    curve = ", ".join(f"{it}: {v:.2f}" for it, v in info["meta_validation"])
+    print(f"meta-validation (outer step: m²): {curve}; kept step {info['meta_best_iteration']}")
+    final = dict(info["meta_validation"]).get(info["meta_best_iteration"])
     training = {
         "data": {"source": source, "hash": events_hash(events), **summarize(events)},
         "config": tc.to_dict(),
         "seed": args.seed,
-        "pooled_idm": idm.params,
-        "pretrain_loss_last": float(np.mean(pre[-20:])) if pre else None,
-        "meta_query_loss_last": final,
-        "meta_validation": hist["validation"],
-        "meta_best_iteration": hist.get("best_iteration"),
+        "pooled_idm": trained.pooled_idm,
+        "pretrain_loss_last": info["pretrain_final_loss"],
+        "meta_train_drivers": info["meta_train_drivers"],
+        "meta_validation_drivers": info["meta_validation_drivers"],
+        "meta_validation": info["meta_validation"],
+        "meta_best_iteration": info["meta_best_iteration"],
+        "inner_rates": (
+            {n: r.flatten().tolist() for n, r in inner_lrs.items()} if inner_lrs else None
+        ),
         "seconds": time.perf_counter() - started,
         "command": "python -m trainer " + shlex.join(sys.argv[1:]),
     }
+    start = dict(info["meta_validation"]).get(0)
     metrics: dict[str, Any] = {
-        "pooled_idm_spacing_mse": idm.loss,
-        "meta_train_query_spacing_mse": final,
+        "pooled_idm_spacing_mse": info.get("pooled_idm_spacing_mse"),
+        # personalised query spacing MSE of the held-out meta-validation drivers, m²
+        "meta_validation_spacing_mse": final,
+        "meta_validation_spacing_mse_at_start": start,
     }
     if metrics_rows is not None:
         metrics["evaluation"] = {"report": args.metrics, "rows": metrics_rows}
     manifest = save_artifact(
-        args.out, model, tc.adapt, training=training, metrics=metrics, inner_lrs=inner_lrs
+        args.out,
+        model,
+        trained.config.adapt,
+        training=training,
+        metrics=metrics,
+        inner_lrs=inner_lrs,
     )
     print(f"wrote {args.out} ({manifest['version']}) in {training['seconds']:.0f} s")
 
@@ -307,6 +331,33 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     print(f"wrote {json_path} and {md_path}")
 
 
+def cmd_identify(args: argparse.Namespace) -> None:
+    from trainer.evaluate import QUICK, EvalConfig
+    from trainer.identification import IdentificationConfig, markdown, run_identification
+
+    base = QUICK if args.quick else EvalConfig()
+    config = IdentificationConfig(
+        train_drivers=args.train_drivers,
+        test_drivers=args.test_drivers,
+        support_events=args.support_events,
+    )
+    result = run_identification(
+        config, _train_config(args, base.train), seed=args.seed, progress=True
+    )
+    command = "python -m trainer " + shlex.join(sys.argv[1:])
+    text = markdown(result, command)
+    for path, body in (
+        (f"{args.out}.json", json.dumps(result, indent=2)),
+        (f"{args.out}.md", text),
+    ):
+        out = Path(path)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(f".{out.name}.tmp")
+        tmp.write_text(body)
+        tmp.replace(out)  # whole or not at all
+    print(text)
+
+
 def cmd_style(args: argparse.Namespace) -> None:
     from trainer import style_report as sr
 
@@ -330,6 +381,7 @@ COMMANDS = {
     "train": cmd_train,
     "evaluate": cmd_evaluate,
     "style": cmd_style,
+    "identify": cmd_identify,
 }
 
 

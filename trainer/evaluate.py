@@ -20,9 +20,7 @@ import torch
 from torch.func import functional_call
 from tqdm.auto import tqdm
 
-from metafollower.adapt import InnerRates
 from metafollower.events import Event
-from metafollower.idm import IDMParams
 from metafollower.model import CarFollower, ModelKind
 from metafollower.personalize import personalize
 from metafollower.simulate import Batch, Rollout, rollout, spacing_mse, speed_mse
@@ -31,11 +29,9 @@ from trainer.training import (
     TrainConfig,
     build_model,
     finetune,
-    make_tasks,
-    meta_train,
     pretrain,
     split_support_query,
-    split_validation,
+    train_network,
 )
 
 MODEL_NAMES = (
@@ -239,55 +235,33 @@ def _classical(job: _Job) -> None:
 
 
 def _network(job: _Job, kind: ModelKind, *, progress: bool) -> None:
-    """One network kind: pre-train, fine-tune per test driver; then MAML and personalise."""
+    """One network kind: the training recipe, fine-tune per test driver from the pre-trained
+    weights; then personalise from the meta-trained start as the service does."""
     tc, seed = job.config.train, job.seed
-    init = None
-    if kind == "lstm_idm":  # the IDM head starts from the pooled calibration
-        idm = calibrate("idm", job.pool, warmup=tc.history, seed=seed, config=job.config.pooled_de)
-        job.info["idm_params"] = idm.params
-        init = IDMParams(**idm.params)
-    model = build_model(kind, job.train_events, tc, init_idm=init, seed=seed)
-    t0 = time.perf_counter()
-    losses = pretrain(model, job.pool, tc, seed=seed, progress=progress, label=f"pre-train {kind}")
-    job.info["pretrain_seconds"] = time.perf_counter() - t0
-    job.info["pretrain_final_loss"] = float(np.mean(losses[-20:])) if losses else None
-    pretrained = {n: p.detach().clone() for n, p in model.named_parameters()}
+    trained = train_network(
+        kind, job.split.train, tc, seed=seed, pooled_de=job.config.pooled_de, progress=progress
+    )
+    job.info.update(trained.info)
+    if trained.pooled_idm is not None:
+        job.info["idm_params"] = trained.pooled_idm
+    model, adapt_config = trained.model, trained.config.adapt
     finetuned_name, maml_name = FAMILIES[kind]
     for driver, (support, query) in job.test.items():
         t0 = time.perf_counter()
         fast = finetune(
             model,
-            pretrained,
-            _latest(support, tc.adapt.max_events),
+            trained.pretrained,
+            _latest(support, adapt_config.max_events),
             steps=tc.finetune_steps,
             lr=tc.finetune_lr,
         )
         job.record(finetuned_name, driver, _net_score(model, fast, query), time.perf_counter() - t0)
-
-    t0 = time.perf_counter()
-    rates = InnerRates(model, tc.adapt) if tc.adapt.learned_lr else None
-    train_tasks, val_tasks = split_validation(
-        make_tasks(job.split.train), share=tc.validation_share, seed=seed
-    )
-    history = meta_train(
-        model,
-        train_tasks,
-        tc,
-        seed=seed,
-        progress=progress,
-        label=f"MAML {kind}",
-        rates=rates,
-        validation=val_tasks,
-    )
-    job.info["meta_seconds"] = time.perf_counter() - t0
-    job.info["meta_validation"] = history["validation"]
-    job.info["meta_best_iteration"] = history.get("best_iteration")
-    inner_lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
-    meta_init = {n: p.detach().clone() for n, p in model.named_parameters()}
+    inner_lrs = trained.inner_lrs
+    meta_init = trained.meta_init()
     activated = 0
     for driver, (_, query) in job.test.items():
         support_events = split_support_query(job.split.test[driver])[0]
-        outcome = personalize(model, meta_init, support_events, tc.adapt, inner_lrs=inner_lrs)
+        outcome = personalize(model, meta_init, support_events, adapt_config, inner_lrs=inner_lrs)
         activated += outcome.activated
         job.record(maml_name, driver, _net_score(model, outcome.params, query), outcome.duration_s)
     job.info["deltas_activated"] = f"{activated}/{len(job.test)}"

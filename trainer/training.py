@@ -3,19 +3,31 @@
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from metafollower.adapt import AdaptConfig, InnerRates, Params, adapt, per_driver, support_loss
+from metafollower.adapt import (
+    AdaptConfig,
+    InnerRates,
+    Params,
+    adapt,
+    adapted_names,
+    compiled_loss_and_grads,
+    per_driver,
+    support_loss,
+)
+from metafollower.backend import to_numpy
 from metafollower.events import Event
 from metafollower.idm import IDMParams
 from metafollower.model import CarFollower, ModelConfig, ModelKind
-from metafollower.simulate import Batch
+from metafollower.personalize import adaptation_batch, personalize
+from metafollower.simulate import Batch, spacing_mse
 
 
 @dataclass(frozen=True)
@@ -27,17 +39,26 @@ class TrainConfig:
     pretrain_iters: int = 400
     pretrain_batch: int = 128
     pretrain_lr: float = 3e-3
-    meta_iters: int = 40
-    meta_batch: int = 10  # drivers per outer step
-    support_events: int = 16  # per driver and outer step
-    query_events: int = 32
-    meta_lr: float = 2e-4
-    eval_every: int = 10  # MAML outer steps between validation checks
+    meta_iters: int = 200
+    meta_batch: int = 12  # drivers per outer step
+    support_events: int = 16  # per driver and outer step (second-order path only)
+    query_events: int = 16
+    meta_lr: float = 1e-3
+    eval_every: int = 25  # MAML outer steps between validation checks
     validation_share: float = 0.15  # meta-train drivers held out to pick the best MAML step
-    rate_lr: float = 1e-2  # Meta-SGD: Adam rate of the log inner rates
+    rate_lr: float = 2e-2  # Meta-SGD: Adam rate of the log inner rates
     outer_clip: float = 10.0
-    first_order: bool = False
-    adapt: AdaptConfig = field(default_factory=lambda: AdaptConfig(learned_lr=True))
+    first_order: bool = True  # on the compiled loop; False: second order on torch
+    # the inner loop of MetaFollower (LSTM-IDM): the driver's own head parameters, learned rates
+    adapt: AdaptConfig = field(
+        default_factory=lambda: AdaptConfig(
+            scope="bias", lr=1e-2, grad_clip=30.0, learned_lr=True, steps=5, max_events=24
+        )
+    )
+    # the plain LSTM's (its head is one acceleration: nothing driver-like to move but weights)
+    lstm_adapt: AdaptConfig = field(
+        default_factory=lambda: AdaptConfig(scope="all", learned_lr=True, max_events=24)
+    )
     finetune_steps: int = 20  # baselines: Adam steps on the support events
     finetune_lr: float = 1e-3
     scratch_iters: int = 150  # "LSTM, no pre-train": Adam steps from a random init
@@ -50,16 +71,25 @@ class TrainConfig:
     def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
         d = dict(d)
         d["adapt"] = AdaptConfig.from_dict(d["adapt"])
+        d["lstm_adapt"] = AdaptConfig.from_dict(d["lstm_adapt"])
         return cls(**d)
 
 
 @dataclass
 class Task:
-    """One meta-training driver: support (its earlier events) and query (its later ones)."""
+    """One meta-training driver: support (its earlier events) and query (its later ones).
+
+    `support` is what the inner loop reads of `support_events`, selected as personalisation
+    selects it (`adaptation_batch`)."""
 
     driver_id: str
+    support_events: list[Event]
     support: Batch
     query: Batch
+
+    @property
+    def query_np(self) -> Batch:
+        return self.query.numpy()
 
 
 def split_support_query(events: Sequence[Event]) -> tuple[list[Event], list[Event]]:
@@ -116,21 +146,27 @@ def pretrain(
     progress: bool = False,
     label: str = "pre-train",
 ) -> list[float]:
-    """Pooled training on closed-loop spacing MSE (Adam, random mini-batches of events)."""
+    """Pooled training on closed-loop spacing MSE (Adam, random mini-batches of events).
+
+    The gradient comes from the compiled loop (`compiled_loss_and_grads`: autograd's numbers
+    within the kernel tests' tolerance, about ten times faster on this machine's CPU)."""
     rng = np.random.default_rng(seed)
     iters = config.pretrain_iters if iters is None else iters
     opt = torch.optim.Adam(model.parameters(), lr=config.pretrain_lr if lr is None else lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(iters, 1))
+    arrays = events.numpy()
     n = events.shape[0]
+    names = [name for name, _ in model.named_parameters()]
     losses = []
     for _ in tqdm(range(iters), desc=label, disable=not progress, leave=False):
-        batch = events.index(_sample(rng, n, min(config.pretrain_batch, n)))
-        loss = support_loss(model, dict(model.named_parameters()), batch)
-        opt.zero_grad()
-        loss.backward()
+        batch = arrays.index(_sample(rng, n, min(config.pretrain_batch, n)).numpy())
+        params = {name: p.detach() for name, p in model.named_parameters()}
+        value, grads = compiled_loss_and_grads(model, params, batch, "spacing_mse", names)
+        for p, g in zip(model.parameters(), grads, strict=True):
+            p.grad = g
         _clip_and_step(list(model.parameters()), opt, config.outer_clip)
         sched.step()
-        losses.append(float(loss.detach()))
+        losses.append(value)
     return losses
 
 
@@ -179,7 +215,7 @@ def meta_train(
     D = min(config.meta_batch, len(tasks))
     for it in tqdm(range(config.meta_iters + 1), desc=label, disable=not progress, leave=False):
         if validation and (it % config.eval_every == 0 or it == config.meta_iters):
-            score = validation_loss(model, validation, config, rates)
+            score = personalized_validation(model, validation, config, rates)
             history["validation"].append((it, score))
             if best is None or score < best[0]:
                 best = (score, it, _snapshot(model, rates))
@@ -222,20 +258,101 @@ def meta_train(
     return history
 
 
-def validation_loss(
+def meta_train_first_order(
+    model: CarFollower,
+    tasks: Sequence[Task],
+    config: TrainConfig,
+    *,
+    seed: int,
+    progress: bool = False,
+    label: str = "MAML (first order)",
+    rates: InnerRates | None = None,
+    validation: Sequence[Task] = (),
+) -> dict[str, Any]:
+    """First-order MAML on the compiled loop: the service's own inner loop per driver, then
+    the query loss's gradient at the adapted weights as the outer gradient.
+
+    The inner loop is `adapt` exactly as personalisation runs it (the same support selection,
+    steps, rates and clip); only the outer gradient drops the second-order terms. With
+    `rates` (Meta-SGD), a rate's first-order gradient is −Σ_k g_query · g_step_k: a step that
+    kept pointing where the query loss falls should have been longer. Validation drivers are
+    personalised as the service does it (guard included) every `eval_every` outer steps; the
+    best weights are kept.
+    """
+    rng = np.random.default_rng(seed)
+    groups: list[dict[str, Any]] = [{"params": list(model.parameters()), "lr": config.meta_lr}]
+    if rates is not None:
+        groups.append({"params": list(rates.parameters()), "lr": config.rate_lr})
+    opt = torch.optim.Adam(groups)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(config.meta_iters, 1))
+    names = [n for n, _ in model.named_parameters()]
+    adapted = set(adapted_names(model, config.adapt.scope))
+    queries = [t.query.numpy() for t in tasks]
+    supports = [t.support.numpy() for t in tasks]
+    history: dict[str, Any] = {
+        "query_loss": [],
+        "support_before": [],
+        "grad_norm": [],
+        "validation": [],
+    }
+    best: tuple[float, int, dict[str, torch.Tensor]] | None = None
+    D = min(config.meta_batch, len(tasks))
+    for it in tqdm(range(config.meta_iters + 1), desc=label, disable=not progress, leave=False):
+        if validation and (it % config.eval_every == 0 or it == config.meta_iters):
+            score = personalized_validation(model, validation, config, rates)
+            history["validation"].append((it, score))
+            if best is None or score < best[0]:
+                best = (score, it, _snapshot(model, rates))
+        if it == config.meta_iters:
+            break
+        params = {n: p.detach() for n, p in model.named_parameters()}
+        lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
+        total = {n: torch.zeros_like(p) for n, p in params.items()}
+        rate_total = {n: torch.zeros_like(r) for n, r in (lrs or {}).items()}
+        q_losses, s_losses = [], []
+        for i in rng.choice(len(tasks), size=D, replace=False):
+            steps: list[Params] = []
+            fast, before = adapt(
+                model, params, supports[i], config.adapt, inner_lrs=lrs, record=steps
+            )
+            q = queries[i].index(_sample(rng, queries[i].shape[0], config.query_events).numpy())
+            value, grads = compiled_loss_and_grads(model, fast, q, config.adapt.loss, names)
+            for n, g in zip(names, grads, strict=True):
+                total[n] += torch.nan_to_num(g, nan=0.0, posinf=0.0, neginf=0.0) / D
+            if lrs is not None:
+                g_query = dict(zip(names, grads, strict=True))
+                for n in adapted:  # ∂L/∂log α = α · ∂L/∂α, ∂L/∂α ≈ −Σ_k g_query g_k
+                    along = sum(step[n] for step in steps)
+                    rate_total[n] += -(lrs[n] * g_query[n] * along) / D
+            q_losses.append(value)
+            s_losses.append(before[0] if before else math.nan)
+        for n, p in model.named_parameters():
+            p.grad = total[n].to(p.dtype)
+        if rates is not None:
+            for n, p in rates.log_rates.items():
+                p.grad = torch.nan_to_num(rate_total[n]).to(p.dtype)
+        weights = list(model.parameters()) + (list(rates.parameters()) if rates else [])
+        history["grad_norm"].append(_clip_and_step(weights, opt, config.outer_clip))
+        sched.step()
+        history["query_loss"].append(float(np.mean(q_losses)))
+        history["support_before"].append(float(np.mean(s_losses)))
+    if best is not None:
+        _restore(model, rates, best[2])
+        history["best_iteration"] = best[1]
+    return history
+
+
+def personalized_validation(
     model: CarFollower, tasks: Sequence[Task], config: TrainConfig, rates: InnerRates | None
 ) -> float:
-    """Mean over drivers of the query spacing MSE after the inner loop on their support."""
-    params = {n: p.detach() for n, p in model.named_parameters()}
-    lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
+    """Mean over drivers of the query spacing MSE after personalisation as the service runs it."""
+    params = {n: p.detach().clone() for n, p in model.named_parameters()}
+    lrs = {n: r.detach().clone() for n, r in rates().items()} if rates is not None else None
     scores = []
     for task in tasks:
-        support = task.support.index(
-            slice(max(0, task.support.shape[0] - config.adapt.max_events), None)
-        )
-        fast, _ = adapt(model, params, support, config.adapt, inner_lrs=lrs)
-        with torch.no_grad():
-            scores.append(float(support_loss(model, fast, task.query)))
+        outcome = personalize(model, params, task.support_events, config.adapt, inner_lrs=lrs)
+        result = model.bind(to_numpy(outcome.params)).run(task.query_np)
+        scores.append(float(spacing_mse(result, task.query_np).mean()))
     return float(np.mean(scores))
 
 
@@ -255,23 +372,16 @@ def _restore(model: CarFollower, rates: InnerRates | None, state: dict[str, torc
                 p.copy_(state[f"rate.{n}"])
 
 
-def split_validation(
-    tasks: Sequence[Task], *, share: float, seed: int
-) -> tuple[list[Task], list[Task]]:
-    """Hold out a share of the meta-train drivers (at least 2, if 6 or more) for model selection."""
-    n_val = max(2, round(len(tasks) * share)) if len(tasks) >= 6 and share > 0 else 0
-    order = np.random.default_rng(seed + 7919).permutation(len(tasks))
-    held = set(order[:n_val].tolist())
-    return [t for i, t in enumerate(tasks) if i not in held], [
-        t for i, t in enumerate(tasks) if i in held
-    ]
-
-
-def make_tasks(drivers: dict[str, list[Event]]) -> list[Task]:
+def make_tasks(
+    drivers: dict[str, list[Event]], adapt_config: AdaptConfig, *, min_len: int
+) -> list[Task]:
     tasks = []
     for driver_id, evs in drivers.items():
         support, query = split_support_query(evs)
-        tasks.append(Task(driver_id, Batch.from_events(support), Batch.from_events(query)))
+        batch = adaptation_batch(support, adapt_config, min_len=min_len)
+        if batch is None:
+            continue  # no support event as long as the model's window: nothing to adapt on
+        tasks.append(Task(driver_id, support, batch, Batch.from_events(query)))
     return tasks
 
 
@@ -281,9 +391,113 @@ def finetune(
     """Plain fine-tuning (the baselines): Adam on the support events, all weights."""
     fast = {n: p.detach().clone().requires_grad_() for n, p in params.items()}
     opt = torch.optim.Adam(fast.values(), lr=lr)
-    for _ in range(steps):
-        loss = support_loss(model, fast, support)
-        opt.zero_grad()
-        loss.backward()
+    arrays, names = support.numpy(), list(fast)
+    for _ in range(steps):  # the compiled gradient, as in pre-training
+        _, grads = compiled_loss_and_grads(model, fast, arrays, "spacing_mse", names)
+        for n, g in zip(names, grads, strict=True):
+            fast[n].grad = g
         _clip_and_step(list(fast.values()), opt, 10.0)  # an inf gradient must not become NaN
     return {n: p.detach() for n, p in fast.items()}
+
+
+@dataclass
+class TrainedNetwork:
+    """What the training recipe yields: the meta-trained network and how it got there."""
+
+    model: CarFollower
+    config: TrainConfig  # as trained: `adapt` is this kind's inner loop
+    rates: InnerRates | None
+    pretrained: Params  # the weights after pre-training (the fine-tune baselines' start)
+    pooled_idm: dict[str, float] | None
+    info: dict[str, Any]
+
+    @property
+    def inner_lrs(self) -> Params | None:
+        return {n: r.detach() for n, r in self.rates().items()} if self.rates else None
+
+    def meta_init(self) -> Params:
+        return {n: p.detach().clone() for n, p in self.model.named_parameters()}
+
+
+def train_network(
+    kind: ModelKind,
+    drivers: dict[str, list[Event]],
+    config: TrainConfig,
+    *,
+    seed: int,
+    pooled_de: Any = None,
+    progress: bool = False,
+) -> TrainedNetwork:
+    """The one training recipe (train, evaluate and the bench run it).
+
+    Meta-validation drivers are set aside first, so neither pre-training nor MAML sees them;
+    the IDM head starts from IDM calibrated on the pooled meta-train drivers; pre-training
+    fits the pooled closed loop; MAML (first order on the compiled loop, or second order on
+    torch) then learns the start, and the inner rates, that personalisation adapts from.
+    """
+    from trainer.calibrate import DEConfig, calibrate
+
+    if kind == "lstm":
+        config = replace(config, adapt=config.lstm_adapt)
+    started = time.perf_counter()
+    names = sorted(drivers)
+    train_ids, val_ids = split_validation_drivers(names, share=config.validation_share, seed=seed)
+    train = {d: drivers[d] for d in train_ids}
+    events = [e for d in train_ids for e in drivers[d]]
+    pool = Batch.from_events(events)
+    info: dict[str, Any] = {"meta_train_drivers": train_ids, "meta_validation_drivers": val_ids}
+    pooled_idm = None
+    init = None
+    if kind == "lstm_idm":
+        idm = calibrate(
+            "idm", pool, warmup=config.history, seed=seed, config=pooled_de or DEConfig()
+        )
+        pooled_idm = idm.params
+        info["pooled_idm_spacing_mse"] = idm.loss
+        init = IDMParams(**idm.params)
+    model = build_model(kind, events, config, init_idm=init, seed=seed)
+    t0 = time.perf_counter()
+    losses = pretrain(model, pool, config, seed=seed, progress=progress, label=f"pre-train {kind}")
+    info["pretrain_seconds"] = time.perf_counter() - t0
+    info["pretrain_final_loss"] = float(np.mean(losses[-20:])) if losses else None
+    pretrained = {n: p.detach().clone() for n, p in model.named_parameters()}
+    min_len = config.history + 1
+    tasks = make_tasks(train, config.adapt, min_len=min_len)
+    validation = make_tasks({d: drivers[d] for d in val_ids}, config.adapt, min_len=min_len)
+    rates = InnerRates(model, config.adapt) if config.adapt.learned_lr else None
+    t0 = time.perf_counter()
+    meta = meta_train_first_order if config.first_order else meta_train
+    history = meta(
+        model,
+        tasks,
+        config,
+        seed=seed,
+        progress=progress,
+        label=f"MAML {kind}",
+        rates=rates,
+        validation=validation,
+    )
+    info["meta_seconds"] = time.perf_counter() - t0
+    info["meta_validation"] = history["validation"]
+    info["meta_best_iteration"] = history.get("best_iteration")
+    info["meta_query_loss"] = history["query_loss"]
+    info["seconds"] = time.perf_counter() - started
+    return TrainedNetwork(model, config, rates, pretrained, pooled_idm, info)
+
+
+def split_validation_drivers(
+    drivers: Sequence[str], *, share: float, seed: int
+) -> tuple[list[str], list[str]]:
+    """Hold out whole vehicles (every condition of one car, as the test folds do), at least a
+    `share` of the drivers and 2, when there are 6 or more; (meta-train, meta-validation)."""
+    n_val = max(2, round(len(drivers) * share)) if len(drivers) >= 6 and share > 0 else 0
+    vehicles = sorted({d.split("@", 1)[0] for d in drivers})
+    held: set[str] = set()
+    for i in np.random.default_rng(seed + 7919).permutation(len(vehicles)):
+        if len(held) >= n_val:
+            break
+        held |= {d for d in drivers if d.split("@", 1)[0] == vehicles[i]}
+    if len(held) > len(drivers) - 2:  # one vehicle with every driver: fall back to drivers
+        order = np.random.default_rng(seed + 7919).permutation(len(drivers))
+        held = {drivers[i] for i in order[:n_val]}
+    return [d for d in drivers if d not in held], [d for d in drivers if d in held]

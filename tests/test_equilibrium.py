@@ -1,0 +1,60 @@
+"""A car-following model settles behind a steady leader, to a gap set by speed and driver."""
+
+import pytest
+import torch
+
+from metafollower.adapt import AdaptConfig, adapt
+from metafollower.inference import Weights, settle
+from metafollower.model import CarFollower, ModelConfig, equilibrium_gap_of
+from metafollower.simulate import Batch
+
+SETTLED_M = 0.2  # largest gap change over the last 10 s of a 120 s rollout
+START_TOLERANCE_M = 1.0  # the settled gap may depend on the start by at most this
+
+
+def _weights(model: CarFollower) -> dict[str, torch.Tensor]:
+    return {n: p.detach() for n, p in model.named_parameters()}
+
+
+def _check_settles(model: CarFollower, params: dict[str, torch.Tensor], speed: float) -> float:
+    expected = equilibrium_gap_of(model, params, speed)
+    gaps = []
+    for factor in (0.5, 1.0, 2.0):
+        out = settle(model, Weights.of(params), speed=speed, start_gap=factor * expected)
+        assert not out.collided
+        assert out.drift < SETTLED_M, (speed, factor, out)
+        gaps.append(out.gap)
+    assert max(gaps) - min(gaps) < START_TOLERANCE_M, gaps
+    assert gaps[1] == pytest.approx(expected, abs=START_TOLERANCE_M)
+    return gaps[1]
+
+
+@pytest.mark.parametrize("speed", [5.0, 10.0, 20.0])
+def test_population_model_settles_to_one_gap_whatever_the_start(speed: float) -> None:
+    torch.manual_seed(4)
+    model = CarFollower(ModelConfig(hidden=16))
+    with torch.no_grad():  # an LSTM that varies a, b and k_dv strongly: they must not move the gap
+        model.w_head.mul_(30.0)
+    _check_settles(model, _weights(model), speed)
+
+
+def test_adapted_driver_settles_to_its_own_gap(small_model: CarFollower, synthetic_events) -> None:
+    params = _weights(small_model)
+    support = Batch.from_events(synthetic_events[:8])
+    fast, _ = adapt(
+        small_model, params, support, AdaptConfig(steps=5, lr=0.05, scope="bias", grad_clip=1e3)
+    )
+    before = equilibrium_gap_of(small_model, params, 20.0)
+    after = _check_settles(small_model, fast, 20.0)
+    assert abs(after - before) > 0.5  # the adaptation moved the driver's gap
+
+
+def test_static_parameters_do_not_vary_along_a_rollout(small_model: CarFollower, synthetic_events):
+    with torch.no_grad():
+        out = small_model(Batch.from_events(synthetic_events[:4]))
+    names = list(small_model.config.bounds)
+    for n in small_model.config.static_params:
+        series = out.params[..., names.index(n)]
+        assert torch.allclose(series, series[..., :1].expand_as(series))
+    dynamic = [names.index(n) for n in names if n not in small_model.config.static_params]
+    assert float(out.params[..., dynamic].std(-2).max()) > 0.0
