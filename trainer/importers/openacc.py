@@ -3,6 +3,26 @@
 Pairs every follower with its leader from the column layout, removes glitches, splits runs
 at gaps and jumps, cuts non-overlapping windows, checks each window's consistency and writes
 canonical events per driver (= follower vehicle × condition) in chronological order.
+
+Chronological order, in the data card's terms. `Time` is not a clock of the day: it restarts
+in many files (dynamic_part1, _part2, _part4, _part10 and _part18 all start near 0 s on
+8 October), and the same cars appear in files whose `Time` ranges overlap (handling_part5 at
+2000–2300 s and handling_part17 at 2130–2460 s hold the same platoon), which no single clock
+allows. The file name's part number is the recording order on a day: where `Time` does not
+restart it runs on from one part into the next (dynamic_part18 ends at 249.9 s and part19
+starts at 250.1 s; handling_part1 → part2 at 480.0 → 480.1 s, part15 → part16 at
+1700.0 → 1700.1 s, part19 → part20 at 3523.0 s). So a driver's events are ordered by
+  1. the recording's date (header row `Date`; the dynamic tests are on 8 Oct 2019, the
+     handling-track runs on 9 Oct 2019),
+  2. the test part on that day: dynamic tests before handling-track runs (their order in the
+     campaign; with one test type per day it never decides between two real files), then the
+     part number N of `dynamic_partN` / `handling_partN` (files without one come last, by name),
+  3. `Time` within the file.
+Event ids (`<folder>.<file>.ivs<k>.t<Time>`) name the source file, so `source_type` can tell a
+dynamic from a handling event without another column. Some moments are in two files
+(dynamic_part22 repeats the first 33 s of dynamic_part23 with the same speeds): a window whose
+follower and leader speeds and start `Time` equal an earlier window of the same driver on the
+same day is dropped as a duplicate, so one moment cannot be both support and query.
 """
 
 from __future__ import annotations
@@ -21,6 +41,22 @@ from metafollower.events import MAX_SPEED, Event, EventsError, group_by_driver, 
 from metafollower.simulate import Batch, rollout, spacing_mse
 
 DT = 0.1
+TEST_TYPES = ("dynamic", "handling")  # in their order on the campaign's days
+_PART = re.compile(r"(?:^|[./_-])(dynamic|handling)_part(\d+)(?:$|[./_-])")
+
+
+def source_type(name: str) -> str:
+    """ "dynamic", "handling" or "other", from a raw file name or an event id naming it."""
+    m = _PART.search(name)
+    return m.group(1) if m else "other"
+
+
+def part_order(name: str) -> tuple[int, int]:
+    """(test rank, part number) of a raw file name: the order of the parts on one day."""
+    m = _PART.search(name)
+    if m is None:
+        return len(TEST_TYPES), 0
+    return TEST_TYPES.index(m.group(1)), int(m.group(2))
 
 
 @dataclass(frozen=True)
@@ -220,7 +256,10 @@ def import_file(
 
 
 def _day_seconds(date: tuple[int, int, int]) -> float:
-    """Seconds of the date since 2019-01-01, so that t0 orders events across files."""
+    """Seconds of the date since 2019-01-01: an event's t0 is that plus the file's `Time`.
+
+    t0 orders the windows of one file; across files of one day it does not (`Time` restarts),
+    the file order of `import_openacc` does."""
     return float((pd.Timestamp(*date) - pd.Timestamp(2019, 1, 1)).total_seconds())
 
 
@@ -253,20 +292,27 @@ def check_windows(events: list[Event], config: ImportConfig, report: ImportRepor
 def import_openacc(
     root: str | Path, config: ImportConfig = ImportConfig()
 ) -> tuple[list[Event], ImportReport]:
-    """All raw files under `root` → canonical events, chronological per driver."""
+    """All raw files under `root` → canonical events, chronological per driver (module doc)."""
     root = Path(root)
     if not root.is_dir():
         raise EventsError(f"{root}: not a directory")
-    files = sorted(p for p in root.rglob("*.csv*") if p.suffix in (".gz", ".csv"))
-    if not files:
+    paths = sorted(p for p in root.rglob("*.csv*") if p.suffix in (".gz", ".csv"))
+    if not paths:
         raise EventsError(f"{root}: no OpenACC .csv or .csv.gz files found")
+    labels = {p: ".".join(p.relative_to(root).with_suffix("").with_suffix("").parts) for p in paths}
+    dates = {p: read_header(p)[0].date for p in paths}
+    files = sorted(paths, key=lambda p: (dates[p], *part_order(p.name), labels[p]))
     report = ImportReport()
     events: list[Event] = []
-    for path in files:
-        label = ".".join(path.relative_to(root).with_suffix("").with_suffix("").parts)
-        events.extend(import_file(path, config, report, label=label))
+    rank: dict[str, int] = {}  # event id → its file's place in the chronological order
+    for i, path in enumerate(files):
+        got = import_file(path, config, report, label=labels[path])
+        rank.update((ev.event_id, i) for ev in got)
+        events.extend(got)
     events = check_windows(events, config, report)
-    drivers = group_by_driver(sorted(events, key=lambda e: (e.driver_id, e.t0)))
+    events = sorted(events, key=lambda e: (e.driver_id, rank[e.event_id], e.t0))
+    events = _drop_duplicates(events, report)
+    drivers = group_by_driver(events)
     out: list[Event] = []
     for driver_id in sorted(drivers):
         evs = drivers[driver_id]
@@ -275,3 +321,22 @@ def import_openacc(
             continue
         out.extend(evs)
     return out, report
+
+
+def _drop_duplicates(events: list[Event], report: ImportReport) -> list[Event]:
+    """Drop a window of a driver recorded again in a later file: same day and start `Time`
+    (t0) and the same follower and leader speeds."""
+    seen: set[tuple[str, float, bytes]] = set()
+    kept = []
+    for ev in events:
+        key = (
+            ev.driver_id,
+            round(ev.t0, 1),
+            np.concatenate([ev.follower_speed, ev.leader_speed]).tobytes(),
+        )
+        if key in seen:
+            report.windows_dropped["duplicate of an earlier file's window (same time, speeds)"] += 1
+            continue
+        seen.add(key)
+        kept.append(ev)
+    return kept
