@@ -123,6 +123,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--models", nargs="+", help="subset of the eight rows")
     _add_train_options(p)
 
+    p = sub.add_parser(
+        "composition", help="what each driver's support and query events are made of (.md)"
+    )
+    p.add_argument("--events", required=True, help="canonical events file")
+    p.add_argument("--out", required=True, help="markdown report to write")
+
     p = sub.add_parser("style", help="driving-style heat maps, dominant modes and distances")
     p.add_argument("--events", required=True, help="canonical events file")
     p.add_argument("--out", required=True, help="directory for the PNGs and style.json")
@@ -307,6 +313,19 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     print(f"wrote {json_path} and {md_path}")
 
 
+def cmd_composition(args: argparse.Namespace) -> None:
+    from trainer.composition import markdown
+
+    events = read_events(args.events)
+    command = "python -m trainer " + shlex.join(sys.argv[1:])
+    text = markdown(events, source=args.events, command=command)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(text)
+    print(f"wrote {out}")
+
+
 def cmd_style(args: argparse.Namespace) -> None:
     from trainer import style_report as sr
 
@@ -330,6 +349,7 @@ COMMANDS = {
     "train": cmd_train,
     "evaluate": cmd_evaluate,
     "style": cmd_style,
+    "composition": cmd_composition,
 }
 
 
