@@ -250,9 +250,9 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         EvalConfig,
         Split,
         run_evaluation,
-        vehicle_folds,
+        seeded_vehicle_folds,
     )
-    from trainer.report import machine, write_report
+    from trainer.report import code_version, machine, write_report
 
     base = QUICK if args.quick else EvalConfig()
     tc = _train_config(args, base.train)
@@ -268,13 +268,15 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     min_len = tc.history + 1
     if args.events and not (args.train_events or args.test_events):
         events = _load(args.events, min_len)
-        splits = vehicle_folds(group_by_driver(events), args.folds, seed=args.seeds[0])
-        if args.quick:
-            splits = splits[:1]
+        # every seed draws its own partition; --quick runs fold 0 of each
+        splits = seeded_vehicle_folds(
+            group_by_driver(events), args.folds, args.seeds, first=1 if args.quick else None
+        )
+        n_folds = len(splits) // len(args.seeds)
         kind = (
-            f"vehicle-held-out {len(splits)}-fold (of {args.folds})"
+            f"vehicle-held-out {n_folds}-fold (of {args.folds}), a partition per seed"
             if not args.quick
-            else f"one fixed vehicle-held-out split (fold 0 of {args.folds})"
+            else f"one vehicle-held-out split per seed (fold 0 of {args.folds})"
         )
         data = {"source": args.events, "hash": events_hash(events), **summarize(events)}
     elif args.train_events and args.test_events and not args.events:
@@ -296,12 +298,14 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         }
     else:
         raise EventsError("give either --events FILE, or both --train-events A and --test-events B")
+    code = code_version()  # before the run: what the results come from
     result = run_evaluation(splits, config, seeds=args.seeds, jobs=args.jobs, models=models)
     report = {
         "title": kind,
         "command": "python -m trainer " + shlex.join(sys.argv[1:]),
         "split_kind": kind,
         "data": data,
+        "code": code,
         "machine": machine(),
         "quick": bool(args.quick),
         **result,

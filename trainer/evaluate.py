@@ -43,9 +43,13 @@ MODEL_NAMES = (
     "idm",
     "idm_per_driver",
     "lstm_scratch",
+    "lstm_pretrained",
     "lstm_finetune",
+    "lstm_maml_zero_shot",
     "lstm_maml",
+    "lstm_idm_pretrained",
     "lstm_idm_finetune",
+    "metafollower_zero_shot",
     "metafollower",
 )
 MODEL_LABELS = {
@@ -53,9 +57,13 @@ MODEL_LABELS = {
     "idm": "IDM (pooled)",
     "idm_per_driver": "IDM per driver",
     "lstm_scratch": "LSTM, no pre-train",
+    "lstm_pretrained": "LSTM, pre-trained, no adaptation",
     "lstm_finetune": "LSTM, pre-train + fine-tune",
+    "lstm_maml_zero_shot": "LSTM + MAML, meta-init, no adaptation",
     "lstm_maml": "LSTM + MAML",
+    "lstm_idm_pretrained": "LSTM-IDM, pre-trained, no adaptation",
     "lstm_idm_finetune": "LSTM-IDM, pre-train + fine-tune",
+    "metafollower_zero_shot": "LSTM-IDM + MAML, meta-init, no adaptation (zero-shot)",
     "metafollower": "**LSTM-IDM + MAML (MetaFollower)**",
 }
 # Work is split into independent jobs per (seed, fold, family) so two cores can share it.
@@ -64,6 +72,17 @@ FAMILIES = {
     "lstm": ("lstm_finetune", "lstm_maml"),
     "lstm_idm": ("lstm_idm_finetune", "metafollower"),
 }  # a network family's two rows: (pre-train + fine-tune, MAML)
+# Their starts, scored on the query events without adaptation: (pre-trained, meta-init).
+STARTS = {
+    "lstm": ("lstm_pretrained", "lstm_maml_zero_shot"),
+    "lstm_idm": ("lstm_idm_pretrained", "metafollower_zero_shot"),
+}
+# Each adapted row against the parameters it adapts from.
+ADAPTED_FROM = {
+    adapted: start
+    for kind in STARTS
+    for adapted, start in zip(FAMILIES[kind], STARTS[kind], strict=True)
+}
 
 
 @dataclass(frozen=True)
@@ -91,12 +110,20 @@ QUICK = EvalConfig(
 
 @dataclass
 class Split:
-    """One train/test partition of the drivers (a fold, or a transfer between two files)."""
+    """One train/test partition of the drivers (a fold, or a transfer between two files).
+
+    `seed` is the seed whose partition this fold belongs to; None: the same split for every
+    seed (a transfer)."""
 
     fold: int
     train: dict[str, list[Event]]
     test: dict[str, list[Event]]
     test_vehicles: list[str]
+    seed: int | None = None
+
+    @property
+    def key(self) -> tuple[int | None, int]:
+        return self.seed, self.fold
 
 
 def vehicle_of(driver_id: str) -> str:
@@ -120,9 +147,31 @@ def vehicle_folds(drivers: dict[str, list[Event]], k: int, seed: int) -> list[Sp
                 train={d: e for d, e in drivers.items() if vehicle_of(d) not in held},
                 test={d: e for d, e in drivers.items() if vehicle_of(d) in held},
                 test_vehicles=held,
+                seed=seed,
             )
         )
     return splits
+
+
+def seeded_vehicle_folds(
+    drivers: dict[str, list[Event]], k: int, seeds: Sequence[int], *, first: int | None = None
+) -> list[Split]:
+    """Each seed's own k-fold partition (its first `first` folds if given)."""
+    return [s for seed in seeds for s in vehicle_folds(drivers, k, seed)[:first]]
+
+
+def job_keys(
+    splits: Sequence[Split], seeds: Sequence[int], families: Sequence[str]
+) -> list[tuple[tuple[int | None, int], str, int]]:
+    """(split key, family, seed) of every job: a seed runs on its own partition's folds and on
+    the splits shared by all seeds."""
+    return [
+        (s.key, f, seed)
+        for seed in seeds
+        for s in splits
+        if s.seed is None or s.seed == seed
+        for f in families
+    ]
 
 
 @dataclass
@@ -253,6 +302,7 @@ def _network(job: _Job, kind: ModelKind, *, progress: bool) -> None:
     job.info["pretrain_final_loss"] = float(np.mean(losses[-20:])) if losses else None
     pretrained = {n: p.detach().clone() for n, p in model.named_parameters()}
     finetuned_name, maml_name = FAMILIES[kind]
+    _record_start(job, STARTS[kind][0], model, pretrained)
     for driver, (support, query) in job.test.items():
         t0 = time.perf_counter()
         fast = finetune(
@@ -284,6 +334,7 @@ def _network(job: _Job, kind: ModelKind, *, progress: bool) -> None:
     job.info["meta_best_iteration"] = history.get("best_iteration")
     inner_lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
     meta_init = {n: p.detach().clone() for n, p in model.named_parameters()}
+    _record_start(job, STARTS[kind][1], model, meta_init)
     activated = 0
     for driver, (_, query) in job.test.items():
         support_events = split_support_query(job.split.test[driver])[0]
@@ -293,6 +344,12 @@ def _network(job: _Job, kind: ModelKind, *, progress: bool) -> None:
     job.info["deltas_activated"] = f"{activated}/{len(job.test)}"
 
 
+def _record_start(job: _Job, name: str, model: CarFollower, params: dict[str, torch.Tensor]):
+    """Score the parameters an adaptation starts from on every test driver, unadapted."""
+    for driver, (_, query) in job.test.items():
+        job.record(name, driver, _net_score(model, params, query), 0.0)
+
+
 def _latest(batch: Batch, n: int) -> Batch:
     """The last n events of a batch (a driver's most recent support events)."""
     return batch if batch.shape[0] <= n else batch.index(slice(batch.shape[0] - n, None))
@@ -300,16 +357,18 @@ def _latest(batch: Batch, n: int) -> Batch:
 
 # -- running the jobs ------------------------------------------------------------------
 
-_WORKER_SPLITS: dict[int, Split] = {}
+_WORKER_SPLITS: dict[tuple[int | None, int], Split] = {}
 
 
 def _init_worker(splits: list[Split]) -> None:
     torch.set_num_threads(1)  # jobs are overhead-bound: one core each beats shared threads
-    _WORKER_SPLITS.update({s.fold: s for s in splits})
+    _WORKER_SPLITS.update({s.key: s for s in splits})
 
 
-def _worker(fold: int, family: str, config: EvalConfig, seed: int) -> dict[str, Any]:
-    return run_job(_WORKER_SPLITS[fold], family, config, seed)
+def _worker(
+    key: tuple[int | None, int], family: str, config: EvalConfig, seed: int
+) -> dict[str, Any]:
+    return run_job(_WORKER_SPLITS[key], family, config, seed)
 
 
 def run_jobs(
@@ -320,14 +379,14 @@ def run_jobs(
     jobs: int,
     families: Sequence[str],
 ) -> list[dict[str, Any]]:
-    work = [(s.fold, f, seed) for seed in seeds for s in splits for f in families]
+    work = job_keys(splits, seeds, families)
     # Longest first keeps both cores busy until the end.
     work.sort(key=lambda w: w[1] == "classical")
     outputs: list[dict[str, Any]] = []
     if jobs <= 1:
-        by_fold = {s.fold: s for s in splits}
-        for fold, family, seed in tqdm(work, desc="evaluate", unit="job"):
-            outputs.append(run_job(by_fold[fold], family, config, seed, progress=True))
+        by_key = {s.key: s for s in splits}
+        for key, family, seed in tqdm(work, desc="evaluate", unit="job"):
+            outputs.append(run_job(by_key[key], family, config, seed, progress=True))
         return outputs
     with ProcessPoolExecutor(
         max_workers=jobs,
@@ -335,7 +394,7 @@ def run_jobs(
         initializer=_init_worker,
         initargs=(splits,),
     ) as pool:
-        futures = [pool.submit(_worker, fold, family, config, seed) for fold, family, seed in work]
+        futures = [pool.submit(_worker, key, family, config, seed) for key, family, seed in work]
         for fut in tqdm(as_completed(futures), total=len(futures), desc="evaluate", unit="job"):
             outputs.append(fut.result())
     return outputs
@@ -361,21 +420,18 @@ def aggregate(
         records = by_model[name]
         if not records:
             continue
-        rows.append(_row(name, [r for _, _, r in records]))
+        rows.append(_row(name, records))
         keys = sorted({(seed, fold) for seed, fold, _ in records})
         fold_values = []
         for seed, fold in keys:
-            row = _row(name, [r for s, f, r in records if (s, f) == (seed, fold)])
+            row = _row(name, [x for x in records if (x[0], x[1]) == (seed, fold)])
             fold_rows.append({"seed": seed, "fold": fold, **row})
             fold_values.append(row["spacing_mse"])
         rows[-1]["spacing_mse_fold_mean"] = float(np.mean(fold_values))
         rows[-1]["spacing_mse_fold_std"] = (
             float(np.std(fold_values, ddof=1)) if len(fold_values) > 1 else 0.0
         )
-        driver_means: dict[str, list[float]] = {}
-        for _, _, r in records:
-            driver_means.setdefault(r["driver_id"], []).append(float(np.mean(r["spacing_mse"])))
-        per_driver[name] = {d: float(np.mean(v)) for d, v in sorted(driver_means.items())}
+        per_driver[name] = driver_means(records)
     idm = next((r for r in rows if r["model"] == "idm"), None)
     for r in rows:
         r["vs_idm"] = (
@@ -384,21 +440,64 @@ def aggregate(
     return rows, fold_rows, per_driver
 
 
-def _row(name: str, records: list[dict]) -> dict[str, Any]:
-    mse = np.concatenate([r["spacing_mse"] for r in records])
-    speed = np.concatenate([r["speed_mse"] for r in records])
-    collided = np.concatenate([r["collided"] for r in records]).astype(bool)
-    driver_means = [float(np.mean(r["spacing_mse"])) for r in records]
+def driver_means(records: Sequence[tuple[int, int, dict]]) -> dict[str, float]:
+    """Each driver's mean spacing MSE over its query events and over the seeds."""
+    scores: dict[str, list[float]] = {}
+    for _, _, r in records:
+        scores.setdefault(r["driver_id"], []).extend(r["spacing_mse"])
+    return {d: float(np.mean(v)) for d, v in sorted(scores.items())}
+
+
+def _row(name: str, records: list[tuple[int, int, dict]]) -> dict[str, Any]:
+    results = [r for _, _, r in records]
+    mse = np.concatenate([r["spacing_mse"] for r in results])
+    speed = np.concatenate([r["speed_mse"] for r in results])
+    collided = np.concatenate([r["collided"] for r in results]).astype(bool)
+    events = {(r["driver_id"], e) for r in results for e in r["event_ids"]}
     return {
         "model": name,
         "spacing_mse": float(mse.mean()),
-        "spacing_mse_driver_median": float(np.median(driver_means)),
+        "spacing_mse_driver_median": float(np.median(list(driver_means(records).values()))),
         "speed_rmse": float(math.sqrt(speed.mean())),
         "collisions": int(collided.sum()),
         "collision_rate_permille": float(1000.0 * collided.mean()),
-        "query_events": int(mse.size),
-        "adapt_seconds_per_driver": float(np.mean([r["adapt_seconds"] for r in records])),
+        "query_events": len(events),  # distinct events, each scored once per seed
+        "seeds": len({seed for seed, _, _ in records}),
+        "scored_rollouts": int(mse.size),
+        "drivers": len({r["driver_id"] for r in results}),
+        "adapt_seconds_per_driver": float(np.mean([r["adapt_seconds"] for r in results])),
     }
+
+
+def gains(rows: Sequence[dict], per_driver: dict[str, dict[str, float]]) -> list[dict[str, Any]]:
+    """Each adapted row against its own start (ADAPTED_FROM), by mean and by driver median."""
+    by_name = {r["model"]: r for r in rows}
+    out = []
+    for adapted, start in ADAPTED_FROM.items():
+        if adapted not in by_name or start not in by_name:
+            continue
+        a, b = per_driver[adapted], per_driver[start]
+        common = sorted(set(a) & set(b))
+        ratios = [a[d] / b[d] for d in common if b[d] > 0]
+        mean, start_mean = by_name[adapted]["spacing_mse"], by_name[start]["spacing_mse"]
+        median = by_name[adapted]["spacing_mse_driver_median"]
+        start_median = by_name[start]["spacing_mse_driver_median"]
+        out.append(
+            {
+                "model": adapted,
+                "start": start,
+                "spacing_mse": mean,
+                "start_spacing_mse": start_mean,
+                "change_mean": mean / start_mean - 1.0 if start_mean > 0 else None,
+                "spacing_mse_driver_median": median,
+                "start_spacing_mse_driver_median": start_median,
+                "change_driver_median": median / start_median - 1.0 if start_median > 0 else None,
+                "per_driver_ratio_median": float(np.median(ratios)) if ratios else None,
+                "drivers_improved": sum(a[d] < b[d] for d in common),
+                "drivers": len(common),
+            }
+        )
+    return out
 
 
 def run_evaluation(
@@ -409,17 +508,21 @@ def run_evaluation(
     jobs: int,
     models: Sequence[str] = MODEL_NAMES,
 ) -> dict[str, Any]:
-    families = [f for f, names in FAMILIES.items() if any(n in models for n in names)]
+    families = [
+        f for f, names in FAMILIES.items() if any(n in models for n in (*names, *STARTS.get(f, ())))
+    ]
     started = time.perf_counter()
-    jobs = max(1, min(jobs, os.cpu_count() or 1, len(splits) * len(seeds) * len(families)))
+    jobs = max(1, min(jobs, os.cpu_count() or 1, len(job_keys(splits, seeds, families))))
     outputs = run_jobs(splits, config, seeds, jobs=jobs, families=families)
     rows, fold_rows, per_driver = aggregate(outputs, [m for m in MODEL_NAMES if m in models])
     return {
         "rows": rows,
         "fold_rows": fold_rows,
         "per_driver_spacing_mse": per_driver,
+        "gains": gains(rows, per_driver),
         "split": [
             {
+                "seed": s.seed,
                 "fold": s.fold,
                 "test_vehicles": s.test_vehicles,
                 "test_drivers": sorted(s.test),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import platform
+import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,32 @@ def machine() -> dict[str, Any]:
         "torch": torch.__version__,
         "platform": platform.platform(),
     }
+
+
+def code_version(root: Path | None = None) -> dict[str, Any]:
+    """The checkout's commit and whether tracked files differ from it (None: not a git tree)."""
+    root = root or Path(__file__).resolve().parents[1]
+
+    def git(*args: str) -> str | None:
+        try:
+            done = subprocess.run(
+                ["git", *args], cwd=root, capture_output=True, text=True, timeout=30, check=True
+            )
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return done.stdout.strip()
+
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {"commit": commit, "dirty": bool(status) if status is not None else None}
+
+
+def _code_line(report: dict[str, Any]) -> str:
+    code = report.get("code") or {}
+    if not code.get("commit"):
+        return "Code: not a git checkout (commit unknown)."
+    dirty = " with uncommitted changes to tracked files" if code.get("dirty") else ", clean"
+    return f"Code: commit `{code['commit']}`{dirty}."
 
 
 def _fmt(x: float | None, digits: int = 2) -> str:
@@ -62,7 +89,7 @@ def _summary(report: dict[str, Any]) -> str:
     data = report["data"]
     return (
         f"Data: `{data['source']}` ({data['drivers']} drivers, {data['events']} events, "
-        f"sha256 {data['hash'][:12]}…). Split: {report['split_kind']}; per test driver "
+        f"events sha256 `{data['hash']}`). Split: {report['split_kind']}; per test driver "
         "support : query = 1 : 2, chronological (support = its earliest third). "
         f"Seeds: {', '.join(map(str, report['seeds']))}. Wall time: "
         f"{report['wall_seconds'] / 60:.1f} min on {report['machine']['cores']} cores "
@@ -85,8 +112,35 @@ def _fold_table(report: dict[str, Any]) -> list[str]:
     return [*lines, ""]
 
 
+def _change(x: float | None) -> str:
+    return "–" if x is None else f"{100 * x:+.1f} %"
+
+
+def _gain_lines(report: dict[str, Any]) -> list[str]:
+    gains = report.get("gains") or []
+    if not gains:
+        return []
+    lines = [
+        "## What adaptation adds (each adapted row against its own start, no adaptation)",
+        "",
+        "| adapted row | its start | mean: start → adapted | driver median: start → adapted "
+        "| per-driver ratio, median | drivers improved |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    for g in gains:
+        lines.append(
+            f"| `{g['model']}` | `{g['start']}` | {_fmt(g['start_spacing_mse'])} → "
+            f"{_fmt(g['spacing_mse'])} ({_change(g['change_mean'])}) | "
+            f"{_fmt(g['start_spacing_mse_driver_median'])} → "
+            f"{_fmt(g['spacing_mse_driver_median'])} ({_change(g['change_driver_median'])}) | "
+            f"{_fmt(g['per_driver_ratio_median'], 3)} | {g['drivers_improved']} of {g['drivers']} |"
+        )
+    return [*lines, ""]
+
+
 def markdown(report: dict[str, Any]) -> str:
-    query_events = report["rows"][0]["query_events"] if report["rows"] else 0
+    first = report["rows"][0] if report["rows"] else {}
+    query_events, seeds = first.get("query_events", 0), len(report["seeds"])
     lines = [
         f"# MetaFollower evaluation: {report['title']}",
         "",
@@ -94,23 +148,28 @@ def markdown(report: dict[str, Any]) -> str:
         "",
         _summary(report),
         "",
+        _code_line(report),
+        "",
         "Closed-loop simulation over each query event after a 1 s observed warm-up; spacing MSE "
-        "in m², mean over query events (± std over folds × seeds), and the median over test "
-        "drivers of each driver's mean.",
+        "in m², mean over query events and seeds (± std over folds × seeds), and the median over "
+        "test drivers of each driver's mean (over its query events and the seeds).",
         "",
         TABLE_HEADER,
         "|---|---:|---:|---:|---:|---:|---:|---:|",
         *(table_row(r) for r in report["rows"]),
         "",
-        f"{query_events} query events per model (summed over seeds).",
+        f"{query_events} distinct query events per model, each scored once per seed "
+        f"({seeds} seed{'s' if seeds != 1 else ''}: {', '.join(map(str, report['seeds']))}).",
         "",
+        *_gain_lines(report),
     ]
     if len(report["split"]) > 1 or len(report["seeds"]) > 1:
         lines += _fold_table(report)
     lines += ["## Split", ""]
     for s in report["split"]:
+        seed = "every seed" if s.get("seed") is None else f"seed {s['seed']}"
         lines.append(
-            f"- fold {s['fold']}: test vehicles {', '.join(s['test_vehicles'])} "
+            f"- {seed}, fold {s['fold']}: test vehicles {', '.join(s['test_vehicles'])} "
             f"({len(s['test_drivers'])} drivers, {s['support_events']} support / "
             f"{s['query_events']} query events)"
         )
