@@ -149,15 +149,17 @@ class JobAccepted(BaseModel):
     status: JobStatus
 
 
-IDM_FIELDS = ("v0", "T", "s0", "a", "b")
-
-
 class IDMParamsOut(BaseModel):
-    v0: float = Field(description="desired speed, m/s")
-    T: float = Field(description="desired time headway, s")
-    s0: float = Field(description="minimum gap, m")
+    v0: float = Field(description="desired speed, m/s (the driver's: constant in time)")
+    T: float = Field(description="desired time headway, s (the driver's: constant in time)")
+    s0: float = Field(description="minimum gap, m (the driver's: constant in time)")
     a: float = Field(description="maximum acceleration, m/s²")
     b: float = Field(description="comfortable deceleration, m/s²")
+    k_dv: float | None = Field(
+        default=None,
+        description="relative-speed gain, 1/s: −k_dv·Δv·min(1, (s0 + vT)/s) is added to IDM's "
+        "acceleration (None for models without it)",
+    )
 
 
 class PredictOut(BaseModel):
@@ -204,6 +206,7 @@ class IDMSeriesOut(BaseModel):
     s0: list[float]
     a: list[float]
     b: list[float]
+    k_dv: list[float] | None = None
 
 
 class RolloutOut(BaseModel):

@@ -142,6 +142,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="few iterations (smoke runs)")
     _add_train_options(p)
 
+    p = sub.add_parser(
+        "composition", help="what each driver's support and query events are made of (.md)"
+    )
+    p.add_argument("--events", required=True, help="canonical events file")
+    p.add_argument("--out", required=True, help="markdown report to write")
+
     p = sub.add_parser("style", help="driving-style heat maps, dominant modes and distances")
     p.add_argument("--events", required=True, help="canonical events file")
     p.add_argument("--out", required=True, help="directory for the PNGs and style.json")
@@ -268,9 +274,9 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         EvalConfig,
         Split,
         run_evaluation,
-        vehicle_folds,
+        seeded_vehicle_folds,
     )
-    from trainer.report import machine, write_report
+    from trainer.report import code_version, machine, write_report
 
     base = QUICK if args.quick else EvalConfig()
     tc = _train_config(args, base.train)
@@ -286,13 +292,15 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     min_len = tc.history + 1
     if args.events and not (args.train_events or args.test_events):
         events = _load(args.events, min_len)
-        splits = vehicle_folds(group_by_driver(events), args.folds, seed=args.seeds[0])
-        if args.quick:
-            splits = splits[:1]
+        # every seed draws its own partition; --quick runs fold 0 of each
+        splits = seeded_vehicle_folds(
+            group_by_driver(events), args.folds, args.seeds, first=1 if args.quick else None
+        )
+        n_folds = len(splits) // len(args.seeds)
         kind = (
-            f"vehicle-held-out {len(splits)}-fold (of {args.folds})"
+            f"vehicle-held-out {n_folds}-fold (of {args.folds}), a partition per seed"
             if not args.quick
-            else f"one fixed vehicle-held-out split (fold 0 of {args.folds})"
+            else f"one vehicle-held-out split per seed (fold 0 of {args.folds})"
         )
         data = {"source": args.events, "hash": events_hash(events), **summarize(events)}
     elif args.train_events and args.test_events and not args.events:
@@ -314,12 +322,14 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         }
     else:
         raise EventsError("give either --events FILE, or both --train-events A and --test-events B")
+    code = code_version()  # before the run: what the results come from
     result = run_evaluation(splits, config, seeds=args.seeds, jobs=args.jobs, models=models)
     report = {
         "title": kind,
         "command": "python -m trainer " + shlex.join(sys.argv[1:]),
         "split_kind": kind,
         "data": data,
+        "code": code,
         "machine": machine(),
         "quick": bool(args.quick),
         **result,
@@ -358,6 +368,19 @@ def cmd_identify(args: argparse.Namespace) -> None:
     print(text)
 
 
+def cmd_composition(args: argparse.Namespace) -> None:
+    from trainer.composition import markdown
+
+    events = read_events(args.events)
+    command = "python -m trainer " + shlex.join(sys.argv[1:])
+    text = markdown(events, source=args.events, command=command)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(text)
+    print(f"wrote {out}")
+
+
 def cmd_style(args: argparse.Namespace) -> None:
     from trainer import style_report as sr
 
@@ -382,6 +405,7 @@ COMMANDS = {
     "evaluate": cmd_evaluate,
     "style": cmd_style,
     "identify": cmd_identify,
+    "composition": cmd_composition,
 }
 
 

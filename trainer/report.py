@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 import platform
+import subprocess
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from trainer.evaluate import MODEL_LABELS
@@ -30,6 +32,32 @@ def machine() -> dict[str, Any]:
         "torch": torch.__version__,
         "platform": platform.platform(),
     }
+
+
+def code_version(root: Path | None = None) -> dict[str, Any]:
+    """The checkout's commit and whether tracked files differ from it (None: not a git tree)."""
+    root = root or Path(__file__).resolve().parents[1]
+
+    def git(*args: str) -> str | None:
+        try:
+            done = subprocess.run(
+                ["git", *args], cwd=root, capture_output=True, text=True, timeout=30, check=True
+            )
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return done.stdout.strip()
+
+    commit = git("rev-parse", "HEAD")
+    status = git("status", "--porcelain", "--untracked-files=no") if commit else None
+    return {"commit": commit, "dirty": bool(status) if status is not None else None}
+
+
+def _code_line(report: dict[str, Any]) -> str:
+    code = report.get("code") or {}
+    if not code.get("commit"):
+        return "Code: not a git checkout (commit unknown)."
+    dirty = " with uncommitted changes to tracked files" if code.get("dirty") else ", clean"
+    return f"Code: commit `{code['commit']}`{dirty}."
 
 
 def _fmt(x: float | None, digits: int = 2) -> str:
@@ -62,7 +90,7 @@ def _summary(report: dict[str, Any]) -> str:
     data = report["data"]
     return (
         f"Data: `{data['source']}` ({data['drivers']} drivers, {data['events']} events, "
-        f"sha256 {data['hash'][:12]}…). Split: {report['split_kind']}; per test driver "
+        f"events sha256 `{data['hash']}`). Split: {report['split_kind']}; per test driver "
         "support : query = 1 : 2, chronological (support = its earliest third). "
         f"Seeds: {', '.join(map(str, report['seeds']))}. Wall time: "
         f"{report['wall_seconds'] / 60:.1f} min on {report['machine']['cores']} cores "
@@ -85,8 +113,169 @@ def _fold_table(report: dict[str, Any]) -> list[str]:
     return [*lines, ""]
 
 
+def _change(x: float | None) -> str:
+    return "–" if x is None else f"{100 * x:+.1f} %"
+
+
+def _gain_lines(report: dict[str, Any]) -> list[str]:
+    gains = report.get("gains") or []
+    if not gains:
+        return []
+    lines = [
+        "## What adaptation adds (each adapted row against its own start, no adaptation)",
+        "",
+        "| adapted row | its start | mean: start → adapted | driver median: start → adapted "
+        "| per-driver ratio, median | drivers improved |",
+        "|---|---|---:|---:|---:|---:|",
+    ]
+    for g in gains:
+        lines.append(
+            f"| `{g['model']}` | `{g['start']}` | {_fmt(g['start_spacing_mse'])} → "
+            f"{_fmt(g['spacing_mse'])} ({_change(g['change_mean'])}) | "
+            f"{_fmt(g['start_spacing_mse_driver_median'])} → "
+            f"{_fmt(g['spacing_mse_driver_median'])} ({_change(g['change_driver_median'])}) | "
+            f"{_fmt(g['per_driver_ratio_median'], 3)} | {g['drivers_improved']} of {g['drivers']} |"
+        )
+    return [*lines, ""]
+
+
+def _jobs(report: dict[str, Any], family: str) -> list[dict[str, Any]]:
+    return [j for j in report.get("jobs", []) if j.get("family") == family]
+
+
+def _guard_lines(report: dict[str, Any]) -> list[str]:
+    """The guard's decisions scored against what the delta did on the query events."""
+    lines: list[str] = []
+    for family, row in (("lstm_idm", "metafollower"), ("lstm", "lstm_maml")):
+        records = [g for j in _jobs(report, family) for g in j.get("guard", [])]
+        if not records:
+            continue
+        cells = {(a, h): 0 for a in (True, False) for h in (True, False)}
+        for g in records:
+            cells[(g["activated"], g["adapted"] < g["start"])] += 1
+        if not lines:
+            lines = [
+                "## The guard's decisions against the query outcome",
+                "",
+                "Per test driver and seed: was the new delta activated, and did the delta (applied "
+                "or not) lower the driver's query spacing MSE below its start's?",
+                "",
+                "| row | accepted, helped | accepted, hurt | refused, would have helped "
+                "| refused, would have hurt |",
+                "|---|---:|---:|---:|---:|",
+            ]
+        lines.append(
+            f"| `{row}` | {cells[(True, True)]} | {cells[(True, False)]} | "
+            f"{cells[(False, True)]} | {cells[(False, False)]} |"
+        )
+    return [*lines, ""] if lines else []
+
+
+def _meta_lines(report: dict[str, Any]) -> list[str]:
+    """The outer loop: its validation curve and the step each run kept."""
+    lines: list[str] = []
+    for family in ("lstm_idm", "lstm"):
+        jobs = _jobs(report, family)
+        curves = [dict(map(tuple, j["meta_validation"])) for j in jobs if j.get("meta_validation")]
+        if not curves:
+            continue
+        its = sorted({int(i) for c in curves for i in c})
+        best = [j.get("meta_best_iteration") for j in jobs]
+        if not lines:
+            lines = [
+                "## The outer loop (meta-validation: personalised query MSE of held-out "
+                "meta-train drivers, m², median over runs)",
+                "",
+            ]
+        med = [_fmt(float(np.median([c[i] for c in curves if i in c]))) for i in its]
+        lines += [
+            f"`{family}`: " + ", ".join(f"{i}: {m}" for i, m in zip(its, med, strict=True)),
+            "",
+            f"Step kept per run: {', '.join(str(b) for b in best)} "
+            f"({sum(1 for b in best if b == 0)} of {len(best)} kept the start).",
+            "",
+        ]
+    return lines
+
+
+def _bound_lines(report: dict[str, Any]) -> list[str]:
+    shares = [j["steps_at_bound"] for j in _jobs(report, "lstm_idm") if j.get("steps_at_bound")]
+    if not shares:
+        return []
+    names = list(shares[0])
+    return [
+        "## Head parameters at a bound (MetaFollower, personalised, query rollouts)",
+        "",
+        "Share of closed-loop steps within 1 % of the span from a bound, mean over runs: "
+        + ", ".join(f"{n} {100 * np.mean([s[n] for s in shares]):.1f} %" for n in names)
+        + ".",
+        "",
+    ]
+
+
+def _settled_lines(report: dict[str, Any]) -> list[str]:
+    """Each test driver's settled gap behind a steady leader beside its observed time gap."""
+    rows: dict[str, list[dict[str, Any]]] = {}
+    for j in _jobs(report, "lstm_idm"):
+        for r in j.get("settled", []):
+            rows.setdefault(r["driver"], []).append(r)
+    if not rows:
+        return []
+    speeds = (10, 20, 25)
+
+    def mean(recs: list[dict[str, Any]], key: str) -> float | None:
+        vals = [r[key] for r in recs if r.get(key) is not None]
+        return float(np.mean(vals)) if vals else None
+
+    lines = [
+        "## Settled gaps behind a steady leader (MetaFollower, personalised; mean over seeds)",
+        "",
+        "Gap in m after 120 s behind a leader at constant speed (started at the population's "
+        "gap), as a time gap (gap / speed, s) beside the driver's observed median time gap near "
+        "that speed in its support events (|Δv| < 0.5 m/s, ±2.5 m/s; – where it never drove "
+        "there); the population model settles at one gap per speed for everybody.",
+        "",
+        "| driver | " + " | ".join(f"{v} m/s: gap (time gap) · observed" for v in speeds) + " |",
+        "|---|" + "---:|" * len(speeds),
+    ]
+    for driver in sorted(rows):
+        cells = []
+        for v in speeds:
+            gap, obs = mean(rows[driver], f"gap_{v}"), mean(rows[driver], f"observed_time_gap_{v}")
+            cells.append(
+                f"{_fmt(gap, 1)} ({_fmt(gap / v if gap is not None else None)}) · {_fmt(obs)}"
+            )
+        lines.append(f"| {driver} | " + " | ".join(cells) + " |")
+    first = next(iter(rows.values()))
+    lines += [
+        "",
+        "Population model: "
+        + ", ".join(f"{v} m/s {_fmt(mean(first, f'population_gap_{v}'), 1)} m" for v in speeds)
+        + " (first driver's runs).",
+    ]
+    vehicles: dict[str, dict[str, float]] = {}
+    for driver, recs in rows.items():
+        vehicle, _, condition = driver.partition("@")
+        gap = mean(recs, "gap_20")
+        if gap is not None:
+            vehicles.setdefault(vehicle, {})[condition] = gap
+    pairs = {v: c for v, c in vehicles.items() if "ACC-S" in c and "ACC-L" in c}
+    if pairs:
+        shorter = sum(1 for c in pairs.values() if c["ACC-S"] < c["ACC-L"])
+        lines.append(
+            f"At 20 m/s the adapted ACC-S driver settles closer than the same vehicle's ACC-L "
+            f"driver for {shorter} of {len(pairs)} vehicles ("
+            + ", ".join(
+                f"{v} {c['ACC-S']:.1f} vs {c['ACC-L']:.1f} m" for v, c in sorted(pairs.items())
+            )
+            + ")."
+        )
+    return [*lines, ""]
+
+
 def markdown(report: dict[str, Any]) -> str:
-    query_events = report["rows"][0]["query_events"] if report["rows"] else 0
+    first = report["rows"][0] if report["rows"] else {}
+    query_events, seeds = first.get("query_events", 0), len(report["seeds"])
     lines = [
         f"# MetaFollower evaluation: {report['title']}",
         "",
@@ -94,23 +283,32 @@ def markdown(report: dict[str, Any]) -> str:
         "",
         _summary(report),
         "",
+        _code_line(report),
+        "",
         "Closed-loop simulation over each query event after a 1 s observed warm-up; spacing MSE "
-        "in m², mean over query events (± std over folds × seeds), and the median over test "
-        "drivers of each driver's mean.",
+        "in m², mean over query events and seeds (± std over folds × seeds), and the median over "
+        "test drivers of each driver's mean (over its query events and the seeds).",
         "",
         TABLE_HEADER,
         "|---|---:|---:|---:|---:|---:|---:|---:|",
         *(table_row(r) for r in report["rows"]),
         "",
-        f"{query_events} query events per model (summed over seeds).",
+        f"{query_events} distinct query events per model, each scored once per seed "
+        f"({seeds} seed{'s' if seeds != 1 else ''}: {', '.join(map(str, report['seeds']))}).",
         "",
+        *_gain_lines(report),
+        *_guard_lines(report),
+        *_meta_lines(report),
+        *_bound_lines(report),
+        *_settled_lines(report),
     ]
     if len(report["split"]) > 1 or len(report["seeds"]) > 1:
         lines += _fold_table(report)
     lines += ["## Split", ""]
     for s in report["split"]:
+        seed = "every seed" if s.get("seed") is None else f"seed {s['seed']}"
         lines.append(
-            f"- fold {s['fold']}: test vehicles {', '.join(s['test_vehicles'])} "
+            f"- {seed}, fold {s['fold']}: test vehicles {', '.join(s['test_vehicles'])} "
             f"({len(s['test_drivers'])} drivers, {s['support_events']} support / "
             f"{s['query_events']} query events)"
         )

@@ -39,6 +39,9 @@ class TrainConfig:
     pretrain_iters: int = 400
     pretrain_batch: int = 128
     pretrain_lr: float = 3e-3
+    pretrain_driver_bias: bool = True  # each pre-training driver gets its own head bias
+    pretrain_drivers: int = 8  # drivers per pre-training batch (with driver biases)
+    driver_bias_lr: float = 3e-2
     meta_iters: int = 200
     meta_batch: int = 12  # drivers per outer step
     support_events: int = 16  # per driver and outer step (second-order path only)
@@ -167,6 +170,61 @@ def pretrain(
         _clip_and_step(list(model.parameters()), opt, config.outer_clip)
         sched.step()
         losses.append(value)
+    return losses
+
+
+def pretrain_with_driver_biases(
+    model: CarFollower,
+    drivers: dict[str, Batch],
+    config: TrainConfig,
+    *,
+    seed: int,
+    progress: bool = False,
+    label: str = "pre-train",
+) -> list[float]:
+    """Pre-training in which every driver has its own head bias (its own v0, T, s0, …).
+
+    The shared network learns to drive under whichever driver parameters the bias gives
+    (what the inner loop will move), instead of one average; each driver's offset is kept
+    centred, so the shared bias stays the population's. Compiled gradients, Adam."""
+    rng = np.random.default_rng(seed)
+    names = [name for name, _ in model.named_parameters()]
+    ids = sorted(drivers)
+    arrays = [drivers[d].numpy() for d in ids]
+    offsets = torch.zeros(len(ids), model.config.head_size, requires_grad=True)
+    opt = torch.optim.Adam(
+        [
+            {"params": list(model.parameters()), "lr": config.pretrain_lr},
+            {"params": [offsets], "lr": config.driver_bias_lr},
+        ]
+    )
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(config.pretrain_iters, 1))
+    k = min(config.pretrain_drivers, len(ids))
+    per = max(1, config.pretrain_batch // k)
+    losses = []
+    for _ in tqdm(range(config.pretrain_iters), desc=label, disable=not progress, leave=False):
+        shared = {name: p.detach() for name, p in model.named_parameters()}
+        totals = {name: torch.zeros_like(p) for name, p in shared.items()}
+        offset_grad = torch.zeros_like(offsets)
+        values = []
+        for i in rng.choice(len(ids), size=k, replace=False):
+            batch = arrays[i].index(_sample(rng, arrays[i].shape[0], per).numpy())
+            own = shared | {"b_head": shared["b_head"] + offsets[i].detach()}
+            value, grads = compiled_loss_and_grads(model, own, batch, "spacing_mse", names)
+            for name, g in zip(names, grads, strict=True):
+                totals[name] += g / k
+            offset_grad[i] = grads[names.index("b_head")] / k
+            values.append(value)
+        for name, p in model.named_parameters():
+            p.grad = totals[name]
+        offsets.grad = offset_grad
+        _clip_and_step([*model.parameters(), offsets], opt, config.outer_clip)
+        sched.step()
+        with torch.no_grad():  # the mean offset belongs to the shared bias
+            mean = offsets.mean(0)
+            offsets.sub_(mean)
+            model.b_head.add_(mean)
+        losses.append(float(np.mean(values)))
     return losses
 
 
@@ -457,7 +515,19 @@ def train_network(
         init = IDMParams(**idm.params)
     model = build_model(kind, events, config, init_idm=init, seed=seed)
     t0 = time.perf_counter()
-    losses = pretrain(model, pool, config, seed=seed, progress=progress, label=f"pre-train {kind}")
+    if kind == "lstm_idm" and config.adapt.scope == "bias" and config.pretrain_driver_bias:
+        losses = pretrain_with_driver_biases(
+            model,
+            {d: Batch.from_events(drivers[d]) for d in train_ids},
+            config,
+            seed=seed,
+            progress=progress,
+            label=f"pre-train {kind}",
+        )
+    else:
+        losses = pretrain(
+            model, pool, config, seed=seed, progress=progress, label=f"pre-train {kind}"
+        )
     info["pretrain_seconds"] = time.perf_counter() - t0
     info["pretrain_final_loss"] = float(np.mean(losses[-20:])) if losses else None
     pretrained = {n: p.detach().clone() for n, p in model.named_parameters()}

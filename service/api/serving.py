@@ -9,7 +9,6 @@ from metafollower import inference
 from service import actions
 from service.deps import FleetDep, StateDep
 from service.schemas import (
-    IDM_FIELDS,
     BatchPredictIn,
     BatchPredictOut,
     DriverId,
@@ -36,10 +35,11 @@ def _predict(
         [inference.History(h.spacing, h.follower_speed, h.leader_speed) for h in histories],
         dt=model.dt,
     )
+    names = model.model.config.param_names
     return [
         PredictOut(
             acceleration=float(accel[i]),
-            idm_params=IDMParamsOut(**dict(zip(IDM_FIELDS, map(float, idm[i]), strict=True)))
+            idm_params=IDMParamsOut(**dict(zip(names, map(float, idm[i]), strict=True)))
             if idm is not None
             else None,
             personalized=weights.personalized,
@@ -93,7 +93,9 @@ def rollout(driver_id: DriverId, body: RolloutIn, state: StateDep, fleet: FleetD
         spacing=_floats(result.spacing[0, start : start + n]),
         follower_speed=_floats(result.follower_speed[0, start : start + n]),
         follower_accel=_floats(result.follower_accel[0, start : start + n]),
-        idm_params=IDMSeriesOut(**{k: _floats(params[:, j]) for j, k in enumerate(IDM_FIELDS)})
+        idm_params=IDMSeriesOut(
+            **{k: _floats(params[:, j]) for j, k in enumerate(model.model.config.param_names)}
+        )
         if params is not None
         else None,
         collision=bool(result.collided[0]),
