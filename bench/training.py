@@ -20,7 +20,9 @@ from metafollower.events import group_by_driver, read_events
 from metafollower.idm import IDMParams
 from metafollower.simulate import Batch
 from trainer.evaluate import vehicle_folds
-from trainer.training import TrainConfig, build_model, make_tasks, meta_train, pretrain
+from dataclasses import replace
+from trainer.training import (TrainConfig, build_model, make_tasks, meta_train,
+                              meta_train_first_order, pretrain)
 events = read_events(sys.argv[1])
 split = vehicle_folds(group_by_driver(events), 5, seed=0)[0]
 train = [e for evs in split.train.values() for e in evs]
@@ -28,16 +30,18 @@ tc = TrainConfig()
 model = build_model("lstm_idm", train, tc, init_idm=IDMParams(23.0, 0.85, 8.0, 1.0, 0.2), seed=0)
 t0 = time.perf_counter(); pretrain(model, Batch.from_events(train), tc, seed=0, iters=20)
 pre = (time.perf_counter() - t0) / 20
-tasks = make_tasks(split.train)
+tasks = make_tasks(split.train, tc.adapt, min_len=tc.history + 1)
 out = {"pretrain_seconds_per_iter": pre}
+# the shipped outer step (first order, compiled loop) and the second-order one on torch
 for first_order in (False, True):
-    cfg = TrainConfig(meta_iters=int(sys.argv[2]), first_order=first_order)
+    cfg = replace(tc, meta_iters=int(sys.argv[2]), first_order=first_order)
     rates = InnerRates(model, cfg.adapt)
-    t0 = time.perf_counter(); meta_train(model, tasks, cfg, seed=0, rates=rates)
+    step = meta_train_first_order if first_order else meta_train
+    t0 = time.perf_counter(); step(model, tasks, cfg, seed=0, rates=rates)
     key = "first_order" if first_order else "second_order"
     out[key] = (time.perf_counter() - t0) / cfg.meta_iters
 out["peak_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-out["config"] = {k: v for k, v in TrainConfig().to_dict().items() if k != "adapt"}
+out["config"] = {k: v for k, v in TrainConfig().to_dict().items() if "adapt" not in k}
 print(json.dumps(out))
 """
 

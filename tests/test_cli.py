@@ -110,3 +110,22 @@ def test_train_writes_a_loadable_artifact(tmp_path, synthetic_csv) -> None:
     assert art.adapt_config.steps == 3
     assert art.manifest["training"]["data"]["drivers"] == 6
     assert art.config.hidden == 8
+
+
+def test_subset_keeps_the_matching_drivers_or_the_others(tmp_path, synthetic_csv) -> None:
+    from metafollower.events import group_by_driver, read_events
+
+    out = tmp_path / "some.csv"
+    assert (
+        main(["subset", "--events", str(synthetic_csv), "--match", "syn0[01]@", "--out", str(out)])
+        == 0
+    )
+    assert sorted(group_by_driver(read_events(out))) == ["syn00@idm", "syn01@idm"]
+    rest = tmp_path / "rest.csv"
+    args = ["subset", "--events", str(synthetic_csv), "--match", "syn0[01]@", "--exclude"]
+    assert main([*args, "--out", str(rest)]) == 0
+    assert len(group_by_driver(read_events(rest))) == 4
+    assert (
+        main(["subset", "--events", str(synthetic_csv), "--match", "nobody", "--out", str(out)])
+        == 2
+    )

@@ -131,6 +131,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--models", nargs="+", help="subset of the eight rows")
     _add_train_options(p)
 
+    p = sub.add_parser("subset", help="the drivers of an events file whose id matches a pattern")
+    p.add_argument("--events", required=True, help="canonical events file")
+    p.add_argument("--match", required=True, help="regular expression searched in driver ids")
+    p.add_argument("--exclude", action="store_true", help="keep the drivers that do NOT match")
+    p.add_argument("--out", required=True, help="events file to write")
+
     p = sub.add_parser(
         "identify", help="synthetic drivers with known IDM parameters: is each one identified?"
     )
@@ -341,6 +347,22 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     print(f"wrote {json_path} and {md_path}")
 
 
+def cmd_subset(args: argparse.Namespace) -> None:
+    import re
+
+    try:
+        pattern = re.compile(args.match)
+    except re.error as e:
+        raise EventsError(f"--match {args.match!r}: not a regular expression ({e})") from None
+    events = read_events(args.events)
+    kept = [e for e in events if bool(pattern.search(e.driver_id)) != args.exclude]
+    if not kept:
+        raise EventsError(f"{args.events}: no driver left by --match {args.match!r}")
+    write_events(kept, args.out)
+    s = summarize(kept)
+    print(f"wrote {args.out}: {s['drivers']} drivers, {s['events']} events")
+
+
 def cmd_identify(args: argparse.Namespace) -> None:
     from trainer.evaluate import QUICK, EvalConfig
     from trainer.identification import IdentificationConfig, markdown, run_identification
@@ -405,6 +427,7 @@ COMMANDS = {
     "evaluate": cmd_evaluate,
     "style": cmd_style,
     "identify": cmd_identify,
+    "subset": cmd_subset,
     "composition": cmd_composition,
 }
 
