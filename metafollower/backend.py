@@ -18,9 +18,10 @@ Array = Any  # a torch.Tensor here; np.ndarray on the serving side (`kernel`)
 def ballistic_step(v: Array, a: Array, dt: float) -> tuple[Array, Array]:
     """v += a τ, x += v τ + ½ a τ², with τ = dt, or the time to standstill if that is shorter.
 
-    Branch-free: τ = min(dt, v / max(−a, ε)) is dt unless the follower brakes to 0 in the step.
+    τ = min(dt, v / −a) while braking, dt otherwise: a stopped follower told to accelerate
+    moves off (v / max(−a, ε) alone would be 0 at v = 0 and hold it still for ever).
     """
-    tau = (v / (-a).clamp(min=1e-6)).clamp(max=dt)
+    tau = torch.where(a < 0, (v / (-a).clamp(min=1e-6)).clamp(max=dt), dt)
     a_tau = a * tau
     return (v + a_tau).clamp(min=0.0), tau * (v + 0.5 * a_tau)
 

@@ -112,7 +112,7 @@ def _ballistic(s, v, a, leader_now, leader_next, lim):
     """The next (spacing, speed): limits on a, and a follower braking to standstill stops
     within the step (as `backend.ballistic_step`)."""
     a = min(max(a, lim.a_min), lim.a_max)
-    tau = min(v / max(-a, 1e-6), lim.dt)
+    tau = min(v / max(-a, 1e-6), lim.dt) if a < 0.0 else lim.dt  # a stopped car may move off
     a_tau = a * tau
     dx = tau * (v + 0.5 * a_tau)
     return s + 0.5 * lim.dt * (leader_next + leader_now) - dx, max(v + a_tau, 0.0)

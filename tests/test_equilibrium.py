@@ -1,11 +1,16 @@
 """A car-following model settles behind a steady leader, to a gap set by speed and driver."""
 
+from pathlib import Path
+
 import pytest
 import torch
 
-from metafollower.adapt import AdaptConfig, adapt
+from metafollower.adapt import AdaptConfig, adapt, apply_delta
+from metafollower.artifact import load_artifact
+from metafollower.events import group_by_driver
 from metafollower.inference import Weights, settle
 from metafollower.model import CarFollower, ModelConfig, equilibrium_gap_of
+from metafollower.personalize import personalize
 from metafollower.simulate import Batch
 
 SETTLED_M = 0.2  # largest gap change over the last 10 s of a 120 s rollout
@@ -58,3 +63,17 @@ def test_static_parameters_do_not_vary_along_a_rollout(small_model: CarFollower,
         assert torch.allclose(series, series[..., :1].expand_as(series))
     dynamic = [names.index(n) for n in names if n not in small_model.config.static_params]
     assert float(out.params[..., dynamic].std(-2).max()) > 0.0
+
+
+BUNDLED = Path(__file__).resolve().parents[1] / "service" / "artifacts" / "default"
+
+
+@pytest.mark.parametrize("speed", [10.0, 20.0, 25.0])
+def test_bundled_artifact_settles_before_and_after_adaptation(speed: float, synthetic_events):
+    art = load_artifact(BUNDLED)
+    meta = {n: p.detach() for n, p in art.model.named_parameters()}
+    _check_settles(art.model, meta, speed)
+    for events in list(group_by_driver(synthetic_events).values())[:2]:
+        outcome = personalize(art.model, meta, events, art.adapt_config, inner_lrs=art.inner_lrs)
+        adapted = apply_delta(meta, outcome.delta)  # served or not: it must settle either way
+        _check_settles(art.model, adapted, speed)

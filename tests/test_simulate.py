@@ -119,3 +119,22 @@ def test_limits_pass_gradients_straight_through() -> None:
     (v_next.sum() + dx.sum()).backward()
     assert a.grad.tolist() == pytest.approx([0.1 + 0.005] * 3)
     assert v.grad.tolist() == pytest.approx([1.1] * 3)
+
+
+def test_a_stopped_follower_moves_off_when_told_to_accelerate() -> None:
+    """At v = 0 the time to standstill is 0: it must not stop the step of an accelerating car."""
+    from metafollower.backend import ballistic_step
+
+    v_next, dx = ballistic_step(torch.tensor([0.0, 0.0]), torch.tensor([2.0, -3.0]), 0.1)
+    assert v_next.tolist() == pytest.approx([0.2, 0.0])
+    assert dx.tolist() == pytest.approx([0.5 * 2.0 * 0.01, 0.0])
+
+
+def test_idm_follower_departs_behind_a_departing_leader() -> None:
+    # both stopped 5 m apart; the leader drives off: IDM and the compiled loop both follow
+    n = 120
+    leader = np.r_[np.zeros(20), np.minimum(np.arange(n - 20) * 0.15, 10.0)]
+    ev = Event("d@x", "e", 0.1, np.full(n, 5.0), np.zeros(n), leader, np.zeros(n))
+    batch = Batch.from_events([ev])
+    result = rollout(FixedLaw("idm", P.as_tensor()), batch, warmup=1)
+    assert float(result.follower_speed[0, -1]) > 3.0
