@@ -135,6 +135,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--dpi", type=int, default=80, help="figure resolution (80)")
     p.add_argument("--columns", type=int, default=5, help="drivers per row of dominant_modes.png")
+    p = sub.add_parser("profile", help="driver profiles: manoeuvres, population vs personalised")
+    p.add_argument("--events", required=True, help="canonical events file")
+    p.add_argument("--artifact", default="service/artifacts/default", help="artifact directory")
+    p.add_argument("--out", default="runs/profile", help="directory for PNGs and profiles.json")
+    p.add_argument("--drivers", nargs="+", help="driver ids (default: all)")
+    p.add_argument("--no-adapt", action="store_true", help="population model only")
+    p.add_argument("--dpi", type=int, default=80)
     return parser
 
 
@@ -324,12 +331,24 @@ def cmd_style(args: argparse.Namespace) -> None:
     print(f"wrote {len(report.figures)} figures and {path}")
 
 
+def cmd_profile(args: argparse.Namespace) -> None:
+    from trainer import profile_report as pr
+
+    results = pr.profiles_for_file(
+        args.events, args.artifact, args.drivers, adapt=not args.no_adapt
+    )
+    for profile, reason in results:
+        print(pr.summary_line(profile) + f" [{reason}]")
+    print(f"wrote {pr.write_profiles(results, Path(args.out), dpi=args.dpi)}")
+
+
 COMMANDS = {
     "import": cmd_import,
     "synth": cmd_synth,
     "train": cmd_train,
     "evaluate": cmd_evaluate,
     "style": cmd_style,
+    "profile": cmd_profile,
 }
 
 
