@@ -10,7 +10,7 @@ from fastapi import FastAPI
 
 from metafollower import __version__
 from service import logs, problems
-from service.api import admin, drivers, health, jobs, models, serving, style
+from service.api import admin, drivers, health, jobs, models, profile, serving, style
 from service.config import Settings, get_settings
 from service.middleware import BodyLimit, RequestMetrics
 from service.startup import build_state
@@ -46,6 +46,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         drivers.router,
         serving.router,
         style.router,
+        profile.router,
         jobs.router,
         admin.router,
     ):
