@@ -222,7 +222,8 @@ def run(
     width = max((len(r) for r in rows), default=len(cols))
     extra = [f"param_{n}" for n in names][: width - len(cols)]
     extra += [f"param_{k}" for k in range(len(extra), width - len(cols))]
-    frame = pd.DataFrame(rows, columns=cols + extra)
+    pad = (np.nan,) * width
+    frame = pd.DataFrame([r + pad[len(r) :] for r in rows], columns=cols + extra)
     return RunResult(
         _align_sumo_accel(frame, dt),
         _int(safety, "collisions") or 0,

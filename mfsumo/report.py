@@ -238,7 +238,8 @@ def build(
     if art_ is not None:
         fig.colorbar(art_, ax=list(axes), label="speed [m/s]", shrink=0.6)
     fig.suptitle(
-        f"Ring road 230 m, 22 vehicles from rest, {ring_seconds:g} s (red: one mapped vehicle)"
+        f"Ring road 230 m, 22 vehicles from rest, {ring_seconds:g} s "
+        "(red: a bridged vehicle among SUMO ones)"
     )
     _save(fig, figs / "ring_space_time.png")
 
@@ -321,8 +322,17 @@ def build(
     # 4. bridge speed
     speed = _bench(art, artifact, weights, dt, tmp, http_steps)
 
+    ring_gap = sc.RING_LENGTH / sc.RING_VEHICLES - sc.VEHICLE_LENGTH
+    s_all = np.concatenate([e.spacing for e in all_events])
+    v_all = np.concatenate([e.follower_speed for e in all_events])
     doc = {
         "artifact": art.version,
+        "data_coverage": {
+            "ring_mean_gap_m": ring_gap,
+            "share_spacing_below_ring_gap_plus_2m": float(np.mean(s_all < ring_gap + 2.0)),
+            "share_speed_below_3mps": float(np.mean(v_all < 3.0)),
+            "samples": len(s_all),
+        },
         "events": events,
         "adaptation": adapt_log,
         "styles": [p.driver for p in styles],
@@ -564,6 +574,23 @@ def _disagreements(doc: dict[str, Any], styles: list[Personal], pop: ModelProfil
                     "a plain "
                     "IDM's equilibrium gap grows with speed, the model's need not."
                 )
+    cov = doc["data_coverage"]
+    out.append(
+        f"- The ring runs at gaps near {cov['ring_mean_gap_m']:.2f} m and low speed: of the "
+        f"{cov['samples']:,} samples of the events file, "
+        f"{100 * cov['share_spacing_below_ring_gap_plus_2m']:.1f} % "
+        f"have a spacing below {cov['ring_mean_gap_m'] + 2:.1f} m and "
+        f"{100 * cov['share_speed_below_3mps']:.1f} % a speed below 3 m/s: where these shares "
+        "are small, the ring asks the model about situations it has rarely seen."
+    )
+    ring_gap = cov["ring_mean_gap_m"]
+    for p in styles:
+        if p.fit.params["minGap"] >= ring_gap:
+            out.append(
+                f"- {p.driver}: the fitted minGap {p.fit.params['minGap']:.2f} m is at least the "
+                f"ring's mean gap {ring_gap:.2f} m, so SUMO's IDM with that vType cannot start "
+                "from rest on the ring (run d), while the bridged model itself does (run c)."
+            )
     ring_runs = doc["ring"]
     if "c. personalised, mixed" in ring_runs and "d. their fitted vTypes in SUMO" in ring_runs:
         c, d = ring_runs["c. personalised, mixed"], ring_runs["d. their fitted vTypes in SUMO"]

@@ -211,3 +211,13 @@ def test_cli_run_with_a_driver_from_the_service_database(tmp_path, bundled) -> N
     tv = pd.read_csv(tmp_path / "tv.csv")
     f0 = tv[tv["vehicle"] == "f0"]
     assert f0["param_T"].notna().all() and (f0["gap"] > 0).all()
+    # the README's ring command, with that driver on two of the 22 vehicles
+    ring_out = tmp_path / "ring"
+    ring_argv = ["ring", "--driver", "fleet-a/dana=ring.0[0-1]", "--artifact", str(BUNDLED),
+                 "--db", db, "--end", "10", "--out", str(ring_out)]  # fmt: skip
+    assert main(ring_argv) == 0
+    ring_frame = pd.read_csv(ring_out / "trajectories.csv")
+    drivers = ring_frame.groupby("vehicle")["driver"].first().fillna("")
+    assert drivers[["ring.00", "ring.01"]].tolist() == ["fleet-a/dana"] * 2
+    assert (drivers.drop(["ring.00", "ring.01"]) == "").all()
+    assert (ring_out / "space_time.png").is_file()
