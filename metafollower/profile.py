@@ -172,17 +172,38 @@ def speed_step(gap: float, dt: float) -> Manoeuvre:
     return Manoeuvre("step", lead, gap, STEP_SPEED, dt)
 
 
-def oscillating_leader(freq: float, gap: float, dt: float) -> Manoeuvre:
-    """A lead-in at 15 m/s, then 15 + 1·sin(2π f t) over whole periods."""
+def oscillating_leader(
+    freq: float,
+    gap: float,
+    dt: float,
+    *,
+    speed: float = OSC_SPEED,
+    amplitude: float = OSC_AMPLITUDE,
+) -> Manoeuvre:
+    """A lead-in at `speed` (15 m/s), then speed + amplitude·sin(2π f t) over whole periods."""
     periods = max(OSC_PERIODS, math.ceil(OSC_MIN_S * freq))
     t = np.arange(_steps(periods / freq, dt)) * dt
     lead = np.concatenate(
         [
-            np.full(_steps(LEAD_IN_S, dt), OSC_SPEED),
-            OSC_SPEED + OSC_AMPLITUDE * np.sin(2 * np.pi * freq * t),
+            np.full(_steps(LEAD_IN_S, dt), speed),
+            speed + amplitude * np.sin(2 * np.pi * freq * t),
         ]
     )
-    return Manoeuvre(f"oscillation_{freq:g}", lead, gap, OSC_SPEED, dt)
+    return Manoeuvre(f"oscillation_{freq:g}", lead, gap, speed, dt)
+
+
+def oscillation_gain(
+    model: CarFollower, weights: inference.Weights, m: Manoeuvre, freq: float
+) -> tuple[float | None, float | None, Trace]:
+    """Gain and lag of the follower's speed against an oscillating leader's (None after a
+    collision), over the last periods − 1 (the transient has gone)."""
+    tr = run(model, weights, m)
+    periods = max(OSC_PERIODS, math.ceil(OSC_MIN_S * freq))
+    keep = _steps((periods - 1) / freq, m.dt)
+    g, lag = sine_gain(m.leader_speed[-keep:], tr.speed[-keep:], freq, m.dt)
+    if tr.collided:
+        return None, None, tr
+    return _finite(g), _finite(lag), tr
 
 
 def sine_gain(x: np.ndarray, y: np.ndarray, freq: float, dt: float) -> tuple[float, float]:
@@ -300,13 +321,12 @@ def model_profile(
 
     gains, lags = [], []
     for f in freqs:
-        tr = go(oscillating_leader(f, gap_at(OSC_SPEED), dt))
-        lead = tr.manoeuvre.leader_speed
-        periods = max(OSC_PERIODS, math.ceil(OSC_MIN_S * f))
-        keep = _steps((periods - 1) / f, dt)  # the last periods − 1: the transient has gone
-        g, lag = sine_gain(lead[-keep:], tr.speed[-keep:], f, dt)
-        gains.append(None if tr.collided else _finite(g))
-        lags.append(None if tr.collided else _finite(lag))
+        g, lag, tr = oscillation_gain(
+            model, weights, oscillating_leader(f, gap_at(OSC_SPEED), dt), f
+        )
+        traces[tr.manoeuvre.name] = tr
+        gains.append(g)
+        lags.append(lag)
     finite_gains = [g for g in gains if g is not None]
     figures: dict[str, Any] = {
         "settled": settled,

@@ -265,12 +265,14 @@ def build(
                 tmp / f"v-{vtype_id(label)}", lead_speed, dt, key, wts, art, prof, fit
             ),
             "profile": prof.figures["string_stability"]["gain"],
+            "profile_at_platoon_speed": _gains_at(art, wts[key], prof, freqs, lead_speed),
         }
     order = ["leader"] + [f"p{i}" for i in range(PLATOON)]
     gains = {}
     for label, entry in platoon.items():
         gains[label] = {
             "profile": entry["profile"],
+            "profile_at_platoon_speed": entry["profile_at_platoon_speed"],
             "sumo_bridge": measured_gains(entry["bridge"].trajectories, order, dt, freqs),
             "sumo_vtype": measured_gains(entry["vtype"].trajectories, order, dt, freqs),
         }
@@ -294,9 +296,16 @@ def build(
     for ax, (label, g) in zip(axes[1:], gains.items(), strict=False):
         ax.plot(
             freqs,
+            [np.nan if x is None else x for x in g["profile_at_platoon_speed"]],
+            "o-",
+            color="tab:purple",
+            label="profile at the platoon's speed (mean ± std sinusoid)",
+        )
+        ax.plot(
+            freqs,
             [np.nan if x is None else x for x in g["profile"]],
             "o-",
-            label="profile (sinusoidal leader)",
+            label="profile (15 ± 1 m/s sinusoid)",
         )
         ax.plot(
             freqs,
@@ -351,6 +360,8 @@ def build(
         "platoon": {
             "leader_from": lead_driver,
             "seconds": len(lead_speed) * dt,
+            "lead_mean_mps": float(lead_speed.mean()),
+            "lead_std_mps": float(lead_speed.std()),
             "freqs_hz": freqs,
             "gains": gains,
             "collisions": {
@@ -371,6 +382,26 @@ def build(
     path = out / "README.md"
     path.write_text(_markdown(doc, styles, pop_profile))
     return path
+
+
+def _gains_at(
+    art: Artifact, w: Weights, prof: ModelProfile, freqs: list[float], lead: np.ndarray
+) -> list[float | None]:
+    """The profile's sinusoid test at the replayed leader's mean speed and standard deviation."""
+    from metafollower.profile import oscillating_leader, oscillation_gain
+
+    v, amp = float(lead.mean()), float(lead.std())
+    rows = [r for r in prof.figures["settled"] if r["settled"]]
+    gap = (
+        float(np.interp(v, [r["leader_speed"] for r in rows], [r["gap_m"] for r in rows]))
+        if rows
+        else 2 + 1.5 * v
+    )
+    dt = float(art.config.dt)
+    return [
+        oscillation_gain(art.model, w, oscillating_leader(f, gap, dt, speed=v, amplitude=amp), f)[0]
+        for f in freqs
+    ]
 
 
 def _vtype_ring(folder: Path, styles: list[Personal], dt: float, end: float) -> ring.RingRun:
@@ -413,7 +444,8 @@ def _platoon(
     routes = sc.straight_routes(
         folder, types, followers, leader_type="sumo_idm", leader_speed=v0, gaps=[gap0] * PLATOON
     )
-    maps = [DriverMap(None, key, "p*")] if fit is None else []
+    who = DriverMap(None, POPULATION, "p*") if key == POPULATION else DriverMap("file", key, "p*")
+    maps = [who] if fit is None else []
     controller = (
         StatefulController(art.model, {m.key: weights[key] for m in maps}) if maps else None
     )
@@ -523,13 +555,20 @@ def _markdown(doc: dict[str, Any], styles: list[Personal], pop: ModelProfile) ->
           "profile's settled gap. Gain per vehicle = |P_xy| / P_xx between consecutive "
           f"vehicles' speeds (Welch, {WELCH_SEGMENT}-sample segments), geometric mean over the "
           f"pairs whose coherence is ≥ {MIN_COHERENCE}; – where no pair reaches it (the leader "
-          "has too little power there). The profile's gain is from a 1 m/s sinusoid at 15 m/s.",
+          "has too little power there). The profile's gain is its sinusoid test: 15 ± 1 m/s "
+          f"(the profile's own), and at the platoon's operating point ({p['lead_mean_mps']:.1f} ± "
+          f"{p['lead_std_mps']:.2f} m/s, the replayed leader's mean and standard deviation).",
           "", "![platoon](figures/platoon_string_stability.png)", ""]  # fmt: skip
     for label, g in p["gains"].items():
         L += [f"**{label}**", "",
               "| f [Hz] | " + " | ".join(f"{f:g}" for f in p["freqs_hz"]) + " |",
               "|---|" + "---|" * len(p["freqs_hz"])]  # fmt: skip
-        L.append("| profile | " + " | ".join(_fmt(x, 3) for x in g["profile"]) + " |")
+        L.append("| profile (15 ± 1 m/s) | " + " | ".join(_fmt(x, 3) for x in g["profile"]) + " |")
+        L.append(
+            "| profile at the platoon's speed | "
+            + " | ".join(_fmt(x, 3) for x in g["profile_at_platoon_speed"])
+            + " |"
+        )
         L.append(
             "| SUMO, bridged model | " + " | ".join(_fmt(x, 3) for x in g["sumo_bridge"][0]) + " |"
         )
@@ -603,7 +642,10 @@ def _disagreements(doc: dict[str, Any], styles: list[Personal], pop: ModelProfil
         pairs = [
             (f, a, b)
             for f, a, b in zip(
-                doc["platoon"]["freqs_hz"], g["profile"], g["sumo_bridge"][0], strict=True
+                doc["platoon"]["freqs_hz"],
+                g["profile_at_platoon_speed"],
+                g["sumo_bridge"][0],
+                strict=True,
             )
             if a is not None and b is not None
         ]
@@ -612,7 +654,8 @@ def _disagreements(doc: dict[str, Any], styles: list[Personal], pop: ModelProfil
             out.append(
                 f"- String stability, {label}: the largest profile-vs-SUMO difference is at "
                 f"{worst[0]:g} Hz ({worst[1]:.3f} predicted, {worst[2]:.3f} measured in SUMO with "
-                "the bridged model; the real leader is not a 1 m/s sinusoid at 15 m/s)."
+                "the bridged model; the profile's sinusoid is at the platoon's mean speed and "
+                "amplitude here, but the real leader is no sinusoid)."
             )
     start = pop.figures["start"]
     if not start["left_standstill"]:
