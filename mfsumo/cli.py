@@ -139,7 +139,15 @@ def cmd_run(args: argparse.Namespace) -> None:
         end=args.end, control=args.control, backend=args.backend,
     )  # fmt: skip
     bridge.write_trajectories(result.trajectories, args.out)
-    print(json.dumps(_summary(result, args.out), indent=1))
+    summary = {
+        **_summary(result, args.out),
+        "mode": f"http {args.service}" if args.service else f"in-process, memory={args.memory}",
+        "control": args.control,
+        "backend": args.backend,
+    }
+    text = json.dumps(summary, indent=1)
+    Path(f"{args.out}.summary.json").write_text(text)
+    print(text)
 
 
 def cmd_vtypes(args: argparse.Namespace) -> None:

@@ -5,6 +5,7 @@ Every test skips, naming the missing piece, where SUMO is not installed.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -202,6 +203,10 @@ def test_cli_run_with_a_driver_from_the_service_database(tmp_path, bundled) -> N
             "--artifact", str(BUNDLED), "--db", db, "--end", "15", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
     frame = pd.read_parquet(out)
+    summary = json.loads(Path(f"{out}.summary.json").read_text())
+    assert summary["sumo_collisions"] == 0 and summary["model_vehicle_steps"] == len(
+        frame[frame["vehicle"] == "f0"]
+    )
     assert set(frame.loc[frame["vehicle"] == "f0", "driver"]) == {"fleet-a/dana"}
     assert main([*argv[:-6], "--driver", "nofleet/x=f0", *argv[-6:]]) == 2
     assert isinstance(adapted["activated"], bool)
@@ -221,3 +226,28 @@ def test_cli_run_with_a_driver_from_the_service_database(tmp_path, bundled) -> N
     assert drivers[["ring.00", "ring.01"]].tolist() == ["fleet-a/dana"] * 2
     assert (drivers.drop(["ring.00", "ring.01"]) == "").all()
     assert (ring_out / "space_time.png").is_file()
+
+
+@pytest.mark.skipif(
+    missing_reason("traci") is not None, reason=f"no traci: {missing_reason('traci')}"
+)
+def test_traci_backend_gives_the_same_run_as_libsumo(tmp_path, bundled) -> None:
+    from mfsumo import bridge
+    from mfsumo import scenario as sc
+    from mfsumo.controllers import StatefulController
+    from mfsumo.drivers import DriverMap
+
+    net, routes = _straight(tmp_path, 18.0, 22.0)
+    lead = np.concatenate([np.full(40, 18.0), np.linspace(18, 12, 40), np.full(40, 12.0)])
+    frames = {}
+    for backend in ("libsumo", "traci"):
+        ctrl = StatefulController(bundled.model, {"population": _population(bundled)})
+        res = bridge.run(
+            net=net, routes=[routes], maps=[DriverMap.parse("population=f0")], controller=ctrl,
+            dt=DT, end=12.0, backend=backend, script=sc.leader_script(lead, DT),
+        )  # fmt: skip
+        frames[backend] = res.trajectories[res.trajectories["vehicle"] == "f0"]
+    a, b = frames["libsumo"], frames["traci"]
+    assert len(a) == len(b) > 100
+    np.testing.assert_allclose(a["model_accel"], b["model_accel"], atol=1e-6)
+    np.testing.assert_allclose(a["gap"], b["gap"], atol=1e-6)
