@@ -46,22 +46,24 @@ class Controller(Protocol):
 
 
 class StatefulController:
-    """LSTM state per vehicle, kept between steps."""
+    """LSTM state per vehicle, kept between steps.
+
+    The carry is whatever `BoundNet.initial_carry` makes (a tuple of tensors [V, 1, ...]); each
+    vehicle keeps its own slice, so the stepping does not depend on what the state holds.
+    """
 
     def __init__(self, model: CarFollower, weights: dict[str, inference.Weights]):
         self.model = model
         self.weights = weights  # driver key → weights
         self.window = model.config.history
         self.param_names = list(model.config.bounds) if model.config.kind == "lstm_idm" else []
-        self._state: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
-        self._stacked: tuple[tuple[str, ...], object] | None = None
-        H = model.config.hidden
-        self._zero = torch.zeros(1, H)
+        self._state: dict[str, tuple[torch.Tensor, ...]] = {}
+        self._stacked: tuple[tuple[str, ...], Any] | None = None
 
     def forget(self, vehicle: str) -> None:
         self._state.pop(vehicle, None)
 
-    def _bound(self, drivers: tuple[str, ...]):
+    def _bound(self, drivers: tuple[str, ...]) -> Any:
         if self._stacked is None or self._stacked[0] != drivers:
             names = self.weights[drivers[0]].tensors
             stacked = {
@@ -74,21 +76,33 @@ class StatefulController:
     @torch.no_grad()
     def step(self, vehicles, drivers, spacing, speed, leader_speed) -> Decision:
         bound = self._bound(tuple(drivers))
+        n = len(vehicles)
         s = torch.as_tensor(np.asarray(spacing, np.float32)).reshape(-1, 1)
         v = torch.as_tensor(np.asarray(speed, np.float32)).reshape(-1, 1)
         vl = torch.as_tensor(np.asarray(leader_speed, np.float32)).reshape(-1, 1)
         fresh = [i for i, veh in enumerate(vehicles) if veh not in self._state]
-        h = torch.stack([self._state.get(veh, (self._zero, self._zero))[0] for veh in vehicles])
-        c = torch.stack([self._state.get(veh, (self._zero, self._zero))[1] for veh in vehicles])
+        zero = tuple(bound.initial_carry((n, 1)))  # [V, 1, ...] per part
+        carry = tuple(
+            torch.stack(
+                [
+                    self._state[veh][k] if veh in self._state else part[i]
+                    for i, veh in enumerate(vehicles)
+                ]
+            )
+            for k, part in enumerate(zero)
+        )
         if fresh:  # warm start: the first observation held for the window's first L−1 steps
-            mask = torch.zeros(len(vehicles), 1, 1, dtype=torch.bool)
+            mask = torch.zeros(n, dtype=torch.bool)
             mask[fresh] = True
             for _ in range(self.window - 1):
-                _, (h2, c2), _ = bound.step(s, v, vl, (h, c))
-                h, c = torch.where(mask, h2, h), torch.where(mask, c2, c)
-        a, (h, c), p = bound.step(s, v, vl, (h, c))
+                _, stepped, _ = bound.step(s, v, vl, carry)
+                carry = tuple(
+                    torch.where(mask.view(-1, *([1] * (new.dim() - 1))), new, old)
+                    for new, old in zip(stepped, carry, strict=True)
+                )
+        a, carry, p = bound.step(s, v, vl, carry)
         for i, veh in enumerate(vehicles):
-            self._state[veh] = (h[i], c[i])
+            self._state[veh] = tuple(part[i] for part in carry)
         params = None if p is None else p[:, 0].numpy().astype(np.float64)
         return Decision(a[:, 0].numpy().astype(np.float64), params)
 
