@@ -328,6 +328,13 @@ def build(
         ax.grid(alpha=0.3, which="both")
     _save(fig, figs / "platoon_string_stability.png")
 
+    # the vTypes in SUMO behind a leader scripted at 20 m/s (the check of the SUMO tests)
+    vtype_checks = {}
+    for label, prof, fit in [("population model", pop_profile, pop_fit)] + [
+        (p.driver, p.profile, p.fit) for p in styles
+    ]:
+        vtype_checks[label] = _vtype_at_20(tmp / f"check-{vtype_id(label)}", prof, fit, dt)
+
     # 4. bridge speed
     speed = _bench(art, artifact, weights, dt, tmp, http_steps)
 
@@ -370,6 +377,7 @@ def build(
             },
         },
         "bridge_speed": speed,
+        "vtype_check_20mps": vtype_checks,
         "fits": {s.driver: {"params": s.fit.params, "rms_spacing_m": s.fit.rms_spacing,
                             "settled": {str(k): v for k, v in s.fit.settled.items()}}
                  for s in specs},
@@ -402,6 +410,37 @@ def _gains_at(
         oscillation_gain(art.model, w, oscillating_leader(f, gap, dt, speed=v, amplitude=amp), f)[0]
         for f in freqs
     ]
+
+
+def _vtype_at_20(folder: Path, prof: ModelProfile, fit: IDMFit, dt: float) -> dict[str, Any]:
+    """The fitted vType driven by SUMO for 150 s behind a leader held at 20 m/s."""
+    folder.mkdir(parents=True, exist_ok=True)
+    row = next(r for r in prof.figures["settled"] if r["leader_speed"] == 20.0)
+    start = row["gap_m"] if row["settled"] else 2 + 1.5 * 20
+    add = folder / "check.add.xml"
+    add.write_text(
+        vtype_xml([VTypeSpec("fitted", "", fit, "", True)], length=sc.VEHICLE_LENGTH, dt=dt)
+    )
+    net = sc.straight_net(folder)
+    routes = sc.straight_routes(
+        folder, [sc.sumo_idm()], [("f0", "fitted")], leader_type="sumo_idm", leader_speed=20.0,
+        gaps=[1.3 * start],
+    )  # fmt: skip
+    res = bridge.run(
+        net=net, routes=[add, routes], maps=[], controller=None, dt=dt, end=150.0,
+        script=sc.leader_script(np.full(round(150 / dt), 20.0), dt),
+    )  # fmt: skip
+    f = res.trajectories
+    lead = f[f["vehicle"] == "leader"].set_index("t")["lane_pos"]
+    foll = f[f["vehicle"] == "f0"].set_index("t")["lane_pos"]
+    gap = (lead - sc.VEHICLE_LENGTH - foll).dropna()
+    tail = gap[gap.index >= 140.0]
+    return {
+        "profile_gap_m": row["gap_m"] if row["settled"] else None,
+        "sumo_gap_m": float(tail.mean()),
+        "sumo_gap_range_last_10s_m": float(np.ptp(tail)),
+        "collisions": res.collisions,
+    }
 
 
 def _vtype_ring(folder: Path, styles: list[Personal], dt: float, end: float) -> ring.RingRun:
@@ -498,7 +537,9 @@ def _markdown(doc: dict[str, Any], styles: list[Personal], pop: ModelProfile) ->
         f"events `{doc['events']}`; {doc['machine']['cpus']} CPUs, load average "
         f"{', '.join(f'{x:.1f}' for x in doc['machine']['load_avg'])} at the end: the CPU was "
         "shared). Every number below is measured by that run; re-run the command after a "
-        "model change.",
+        "model change (the events file comes from `python -m trainer import --source "
+        "openacc-zalazone --path ../shared/data/openacc-zalazone --out data/zalazone.csv`; SUMO "
+        'from `pip install -e ".[sumo]"`). Bridge speeds depend on the machine\'s load.',
         "",
         "## Drivers",
         "",
@@ -580,6 +621,22 @@ def _markdown(doc: dict[str, Any], styles: list[Personal], pop: ModelProfile) ->
         )
         L.append("")
     L.append(f"Collisions in the platoon runs (SUMO): {json.dumps(p['collisions'])}.")
+    L += ["", "## The vTypes in SUMO at 20 m/s", "",
+          "Each fitted vType driven by SUMO itself for 150 s behind a leader held at 20 m/s, "
+          "starting 30 % further back than the profile's gap; the gap over the last 10 s "
+          "(the check `tests/test_sumo.py` makes, within 10 %).", "",
+          "| driver | profile gap [m] | SUMO gap [m] | difference | range last 10 s [m] |",
+          "|---|---|---|---|---|"]  # fmt: skip
+    for label, c in doc["vtype_check_20mps"].items():
+        diff = (
+            f"{100 * (c['sumo_gap_m'] - c['profile_gap_m']) / c['profile_gap_m']:+.1f} %"
+            if c["profile_gap_m"]
+            else "– (the model did not settle at 20 m/s)"
+        )
+        L.append(
+            f"| {label} | {_fmt(c['profile_gap_m'])} | {c['sumo_gap_m']:.2f} | {diff} | "
+            f"{c['sumo_gap_range_last_10s_m']:.3f} |"
+        )
     s = doc["bridge_speed"]
     L += ["", "## Bridge speed", "",
           f"The ring with all {s['vehicles']} vehicles bridged (population model), "
