@@ -46,13 +46,9 @@ STEADY_ACCEL = 0.3  # m/s²
 MIN_SAMPLES = 20
 
 
-# The simulator's ballistic step holds a follower at exactly v = 0 there even when the model
-# commands a > 0 (τ = min(dt, v / max(−a, ε)) is 0): the profile then says so instead of
-# reporting a peak acceleration that never happened.
-STANDSTILL_NOTE = (
-    "the follower never left standstill: the simulator's ballistic step keeps v = 0 even "
-    "when the model commands a > 0"
-)
+# A follower that does not move off behind the departing leader within the manoeuvre: the
+# profile says so instead of reporting a peak acceleration that never happened.
+STANDSTILL_NOTE = "the follower did not leave standstill behind the departing leader"
 
 
 def initial_gap(speed: float) -> float:

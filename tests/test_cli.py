@@ -1,5 +1,7 @@
 import json
 
+import pytest
+
 from metafollower.artifact import load_artifact
 from trainer.cli import main
 from trainer.evaluate import MODEL_NAMES
@@ -110,6 +112,13 @@ def test_train_writes_a_loadable_artifact(tmp_path, synthetic_csv) -> None:
     assert art.adapt_config.steps == 3
     assert art.manifest["training"]["data"]["drivers"] == 6
     assert art.config.hidden == 8
+    # the manifest says what was trained: the rates it stores are the artifact's own
+    training = art.manifest["training"]
+    assert training["meta_trained"] == (training["meta_best_iteration"] not in (None, 0))
+    assert art.inner_lrs is not None
+    stored = art.inner_lrs["b_head"].flatten().tolist()
+    assert stored == pytest.approx(training["inner_rates"]["b_head"])
+    assert set(training["meta_validation_drivers"]).isdisjoint(training["meta_train_drivers"])
 
 
 def test_subset_keeps_the_matching_drivers_or_the_others(tmp_path, synthetic_csv) -> None:

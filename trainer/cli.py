@@ -257,6 +257,8 @@ def cmd_train(args: argparse.Namespace) -> None:
         "inner_rates": (
             {n: r.flatten().tolist() for n, r in inner_lrs.items()} if inner_lrs else None
         ),
+        # the rates (and weights) are the start's unless an outer step after 0 was kept
+        "meta_trained": info["meta_best_iteration"] not in (None, 0),
         "seconds": time.perf_counter() - started,
         "command": "python -m trainer " + shlex.join(sys.argv[1:]),
     }

@@ -93,7 +93,8 @@ ADAPTED_FROM = {
 class EvalConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
     pooled_de: DEConfig = field(default_factory=DEConfig)
-    driver_de: DEConfig = field(default_factory=lambda: DEConfig(maxiter=60, max_events=64))
+    # per-driver IDM sees what personalisation sees: the newest support events, at most 24
+    driver_de: DEConfig = field(default_factory=lambda: DEConfig(maxiter=60, max_events=24))
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -42,7 +42,7 @@ class TrainConfig:
     pretrain_driver_bias: bool = True  # each pre-training driver gets its own head bias
     pretrain_drivers: int = 8  # drivers per pre-training batch (with driver biases)
     driver_bias_lr: float = 3e-2
-    meta_iters: int = 200
+    meta_iters: int = 150
     meta_batch: int = 12  # drivers per outer step
     support_events: int = 16  # per driver and outer step (second-order path only)
     query_events: int = 16
