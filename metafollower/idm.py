@@ -33,7 +33,7 @@ HEAD_PARAM_NAMES = (*IDM_PARAM_NAMES, "k_dv")
 # Its bounds: physical ranges of a car's behaviour, narrower than the calibration's where the
 # calibration's edges are not physical (a = 0.1 m/s² cannot merge; T = 0.1 s is no gap).
 HEAD_BOUNDS: dict[str, tuple[float, float]] = {
-    "v0": (5.0, 45.0),
+    "v0": (30.0, 45.0),  # above the data's speeds: below them IDM has no equilibrium
     "T": (0.3, 4.0),
     "s0": (0.5, 10.0),
     "a": (0.3, 4.0),

@@ -27,7 +27,7 @@ POPULATION = {
 # Drivers for the identification check: the desired time gap spans timid to tight (0.8–2.5 s)
 # and the other parameters vary too, so a model has to tell them apart from data alone.
 IDENTIFICATION_RANGES = {
-    "v0": (28.0, 38.0),
+    "v0": (30.0, 40.0),
     "T": (0.8, 2.5),
     "s0": (1.0, 4.0),
     "a": (0.8, 2.0),
