@@ -50,6 +50,7 @@ def test_evaluate_quick_on_synthetic_gives_all_eight_rows(tmp_path, synthetic_cs
     )
     report = json.loads((tmp_path / "report.json").read_text())
     assert [r["model"] for r in report["rows"]] == list(MODEL_NAMES)
+    assert "The guard's decisions" in (tmp_path / "report.md").read_text()
     for row in report["rows"]:
         assert set(row) >= ROW_KEYS
         assert row["spacing_mse"] > 0 and row["query_events"] > 0
@@ -57,6 +58,20 @@ def test_evaluate_quick_on_synthetic_gives_all_eight_rows(tmp_path, synthetic_cs
     assert report["wall_seconds"] > 0
     md = (tmp_path / "report.md").read_text()
     assert "MetaFollower" in md and "| model |" in md
+
+
+def test_an_interrupted_evaluation_resumes_from_its_checkpoints(tmp_path, synthetic_csv) -> None:
+    args = ["evaluate", "--events", str(synthetic_csv), "--quick", "--jobs", "1", *TINY]
+    args += ["--models", "idm", "metafollower", "--checkpoint", str(tmp_path / "jobs")]
+    assert main([*args, "--out", str(tmp_path / "first")]) == 0
+    saved = sorted(p.name for p in (tmp_path / "jobs").iterdir())
+    assert saved == ["split0-fold0-classical-seed0.json", "split0-fold0-lstm_idm-seed0.json"]
+    (tmp_path / "jobs" / saved[0]).unlink()  # as if the run had died before that job ended
+    assert main([*args, "--out", str(tmp_path / "second")]) == 0
+    first, second = (json.loads((tmp_path / f"{n}.json").read_text()) for n in ("first", "second"))
+    assert second["rows"] == first["rows"]  # the kept job is read back, the lost one re-run
+    # other settings do not reuse them
+    assert main([*args, "--finetune-steps", "3", "--out", str(tmp_path / "third")]) == 0
 
 
 def test_transfer_evaluation_uses_all_drivers_of_each_file(tmp_path, synthetic_events) -> None:

@@ -129,6 +129,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=2, help="worker processes (2)")
     p.add_argument("--quick", action="store_true", help="one fixed split, few iterations (~5 min)")
     p.add_argument("--models", nargs="+", help="subset of the eight rows")
+    p.add_argument(
+        "--checkpoint",
+        help="directory keeping each finished job; a re-run with the same settings resumes there",
+    )
     _add_train_options(p)
 
     p = sub.add_parser("subset", help="the drivers of an events file whose id matches a pattern")
@@ -338,7 +342,14 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     else:
         raise EventsError("give either --events FILE, or both --train-events A and --test-events B")
     code = code_version()  # before the run: what the results come from
-    result = run_evaluation(splits, config, seeds=args.seeds, jobs=args.jobs, models=models)
+    result = run_evaluation(
+        splits,
+        config,
+        seeds=args.seeds,
+        jobs=args.jobs,
+        models=models,
+        checkpoint=Path(args.checkpoint) if args.checkpoint else None,
+    )
     report = {
         "title": kind,
         "command": "python -m trainer " + shlex.join(sys.argv[1:]),

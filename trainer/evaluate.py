@@ -6,6 +6,7 @@ on the same query events (the rest) by closed-loop spacing MSE.
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
@@ -13,6 +14,7 @@ from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field, replace
 from multiprocessing import get_context
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -445,15 +447,28 @@ def run_jobs(
     *,
     jobs: int,
     families: Sequence[str],
+    checkpoint: Path | None = None,
 ) -> list[dict[str, Any]]:
     work = job_keys(splits, seeds, families)
     # Longest first keeps both cores busy until the end.
     work.sort(key=lambda w: w[1] == "classical")
     outputs: list[dict[str, Any]] = []
+    done = _load_checkpoints(checkpoint, config, work) if checkpoint else {}
+    outputs += done.values()
+    work = [w for w in work if _job_name(*w) not in done]
+
+    def keep(out: dict[str, Any], w: tuple[Any, str, int]) -> None:
+        outputs.append(out)
+        if checkpoint is not None:  # a finished job survives an interrupted evaluation
+            path = checkpoint / f"{_job_name(*w)}.json"
+            tmp = path.with_name(f".{path.name}.tmp")
+            tmp.write_text(json.dumps({"config": config.to_dict(), "output": out}, default=float))
+            tmp.replace(path)
+
     if jobs <= 1:
         by_key = {s.key: s for s in splits}
-        for key, family, seed in tqdm(work, desc="evaluate", unit="job"):
-            outputs.append(run_job(by_key[key], family, config, seed, progress=True))
+        for w in tqdm(work, desc="evaluate", unit="job"):
+            keep(run_job(by_key[w[0]], w[1], config, w[2], progress=True), w)
         return outputs
     with ProcessPoolExecutor(
         max_workers=jobs,
@@ -461,10 +476,31 @@ def run_jobs(
         initializer=_init_worker,
         initargs=(splits,),
     ) as pool:
-        futures = [pool.submit(_worker, key, family, config, seed) for key, family, seed in work]
+        futures = {pool.submit(_worker, w[0], w[1], config, w[2]): w for w in work}
         for fut in tqdm(as_completed(futures), total=len(futures), desc="evaluate", unit="job"):
-            outputs.append(fut.result())
+            keep(fut.result(), futures[fut])
     return outputs
+
+
+def _job_name(key: tuple[int | None, int], family: str, seed: int) -> str:
+    split_seed, fold = key
+    return f"split{'all' if split_seed is None else split_seed}-fold{fold}-{family}-seed{seed}"
+
+
+def _load_checkpoints(
+    directory: Path, config: EvalConfig, work: Sequence[tuple[Any, str, int]]
+) -> dict[str, dict[str, Any]]:
+    """Finished jobs of an earlier run with the same configuration (others are run again)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    wanted = json.loads(json.dumps(config.to_dict(), default=float))
+    found = {}
+    for w in work:
+        path = directory / f"{_job_name(*w)}.json"
+        if path.exists():
+            saved = json.loads(path.read_text())
+            if saved["config"] == wanted:
+                found[_job_name(*w)] = saved["output"]
+    return found
 
 
 # -- aggregation -----------------------------------------------------------------------
@@ -574,13 +610,14 @@ def run_evaluation(
     seeds: Sequence[int],
     jobs: int,
     models: Sequence[str] = MODEL_NAMES,
+    checkpoint: Path | None = None,
 ) -> dict[str, Any]:
     families = [
         f for f, names in FAMILIES.items() if any(n in models for n in (*names, *STARTS.get(f, ())))
     ]
     started = time.perf_counter()
     jobs = max(1, min(jobs, os.cpu_count() or 1, len(job_keys(splits, seeds, families))))
-    outputs = run_jobs(splits, config, seeds, jobs=jobs, families=families)
+    outputs = run_jobs(splits, config, seeds, jobs=jobs, families=families, checkpoint=checkpoint)
     rows, fold_rows, per_driver = aggregate(outputs, [m for m in MODEL_NAMES if m in models])
     return {
         "rows": rows,
