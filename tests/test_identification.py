@@ -11,7 +11,7 @@ MAX_ERROR = 0.30  # and no driver beyond this
 
 def test_adaptation_recovers_each_drivers_equilibrium_gap() -> None:
     config = IdentificationConfig(train_drivers=20, test_drivers=20, events_per_driver=20)
-    train = replace(QUICK.train, pretrain_iters=120, meta_iters=20, eval_every=10)
+    train = replace(QUICK.train, pretrain_iters=300, meta_iters=10, eval_every=5)
     result = run_identification(config, train, seed=0)
     assert result["median_error"] <= MEDIAN_ERROR, result["median_error"]
     assert result["max_error"] <= MAX_ERROR, result["max_error"]
