@@ -450,8 +450,8 @@ def run_jobs(
     checkpoint: Path | None = None,
 ) -> list[dict[str, Any]]:
     work = job_keys(splits, seeds, families)
-    # Longest first keeps both cores busy until the end.
-    work.sort(key=lambda w: w[1] == "classical")
+    # Seed by seed (an interrupted run has whole seeds), the longest jobs of each first.
+    work.sort(key=lambda w: (w[2], w[1] == "classical"))
     outputs: list[dict[str, Any]] = []
     done = _load_checkpoints(checkpoint, config, work) if checkpoint else {}
     outputs += done.values()
