@@ -25,6 +25,8 @@ from service.schemas import (
 from service.validation import check_events
 
 router = APIRouter(prefix="/v1/drivers", tags=["drivers"])
+MAX_LIMIT = 10_000
+MAX_OFFSET = 1_000_000_000  # far beyond any driver's events; keeps the SQL integer in range
 
 
 def _driver_out(state: StateDep, s, driver: store.Driver) -> DriverOut:
@@ -132,8 +134,8 @@ def get_events(
     driver_id: DriverId,
     state: StateDep,
     fleet: FleetDep,
-    limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, Query(ge=1, le=MAX_LIMIT)] = 1000,
+    offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
 ) -> EventList:
     """The driver's events in arrival order (ids, lengths, time stored)."""
     with state.db.reading() as s:

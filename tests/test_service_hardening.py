@@ -1,0 +1,332 @@
+"""Issue 13's found items, each reproduced: bounds, precision, evidence, secrets, body limits,
+strict numbers, 405, ids, derived accelerations, the OpenAPI document, cross-instance state."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from pydantic import ValidationError
+from service_fixtures import A, ADMIN, driver_events, event_json, history_json, make_settings
+
+from metafollower.idm import IDM_BOUNDS
+from metafollower.simulate import MAX_ACCEL, MAX_DECEL
+from service.config import Settings
+from service.main import create_app
+
+PROBLEM = "application/problem+json"
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def sqlite_client(artifact_dir: Path, tmp_path: Path) -> Iterator[TestClient]:
+    url = f"sqlite:///{tmp_path / 'service.db'}"
+    with TestClient(create_app(make_settings(url, artifact_dir, tmp_path))) as c:
+        yield c
+
+
+# 1 ------------------------------------------------------------------------------------------
+
+
+def test_huge_offset_or_limit_is_a_422_not_a_500(client: TestClient) -> None:
+    client.put("/v1/drivers/alice", headers=A)
+    for query in ("offset=9223372036854775808", "offset=9223372036854775807", "limit=10001"):
+        r = client.get(f"/v1/drivers/alice/events?{query}", headers=A)
+        assert r.status_code == 422, (query, r.text)
+        assert r.headers["content-type"] == PROBLEM
+    r = client.get("/v1/drivers/alice/events?offset=1000000", headers=A)
+    assert r.status_code == 200 and r.json()["events"] == []
+
+
+# 2 ------------------------------------------------------------------------------------------
+
+
+def _assert_physical(p: dict) -> None:
+    assert -MAX_DECEL <= p["acceleration"] <= MAX_ACCEL, p
+    for name, (lo, hi) in IDM_BOUNDS.items():
+        assert lo <= p["idm_params"][name] <= hi, (name, p)
+
+
+@pytest.mark.parametrize("spacing", [0.5, 1e-30])
+def test_predict_answers_stay_within_the_physical_limits(
+    sqlite_client: TestClient, spacing: float
+) -> None:
+    body = {
+        "dt": 0.1,
+        "spacing": [spacing, spacing],
+        "follower_speed": [15.0, 15.0],
+        "leader_speed": [0.0, 0.0],
+    }
+    r = sqlite_client.post("/v1/drivers/bob/predict", headers=A, json=body)
+    assert r.status_code == 200, r.text
+    _assert_physical(r.json())
+    assert r.json()["acceleration"] == -MAX_DECEL  # far past hard braking: clamped to it
+    batch = sqlite_client.post(
+        "/v1/drivers/bob/predict/batch", headers=A, json={"histories": [body, body]}
+    )
+    for p in batch.json()["predictions"]:
+        _assert_physical(p)
+
+
+_spacing = st.floats(min_value=1e-3, max_value=1000.0, allow_nan=False)
+_speed = st.floats(min_value=0.0, max_value=70.0, allow_nan=False)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    st.integers(min_value=1, max_value=40).flatmap(
+        lambda n: st.tuples(
+            st.lists(_spacing, min_size=n, max_size=n),
+            st.lists(_speed, min_size=n, max_size=n),
+            st.lists(_speed, min_size=n, max_size=n),
+        )
+    )
+)
+def test_any_valid_history_gets_a_physically_bounded_answer(
+    sqlite_client: TestClient, series: tuple[list[float], list[float], list[float]]
+) -> None:
+    s, v, vl = series
+    body = {"dt": 0.1, "spacing": s, "follower_speed": v, "leader_speed": vl}
+    r = sqlite_client.post("/v1/drivers/fuzz/predict", headers=A, json=body)
+    assert r.status_code == 200, r.text
+    _assert_physical(r.json())
+
+
+# 3 ------------------------------------------------------------------------------------------
+
+
+def test_spacing_that_underflows_float32_is_refused_and_nothing_stored(
+    sqlite_client: TestClient,
+) -> None:
+    c = sqlite_client
+    c.put("/v1/drivers/alice", headers=A)
+    ev = event_json(driver_events(1)[0])
+    ev["spacing"][3] = 1e-46  # > 0 as a double, 0.0 as the float32 the service stores
+    r = c.post("/v1/drivers/alice/events", headers=A, json={"events": [ev]})
+    assert r.status_code == 422 and "events[0].spacing[3]" in r.json()["detail"], r.text
+    assert c.get("/v1/drivers/alice", headers=A).json()["event_count"] == 0
+    h = {"dt": 0.1, "spacing": [1e-46], "follower_speed": [1.0], "leader_speed": [1.0]}
+    assert c.post("/v1/drivers/alice/predict", headers=A, json=h).status_code == 422
+
+
+def test_a_delta_is_activated_only_on_held_out_evidence(sqlite_client: TestClient) -> None:
+    """One event leaves nothing to hold out: the delta is recorded but not served."""
+    c = sqlite_client
+    c.put("/v1/drivers/solo", headers=A)
+    ev = driver_events(1)[0]
+    assert c.post("/v1/drivers/solo/events", headers=A, json={"events": [event_json(ev)]}).is_success
+    r = c.post("/v1/drivers/solo/adapt", headers=A, json={"wait": True}).json()
+    assert r["validation_events"] == 0 and r["activated"] is False, r
+    assert "held-out" in r["reason"]
+    p = c.post("/v1/drivers/solo/predict", headers=A, json=history_json(ev)).json()
+    assert p["personalized"] is False
+
+
+def test_personalize_needs_strictly_better_held_out_error(small_model) -> None:
+    from metafollower.adapt import AdaptConfig
+    from metafollower.personalize import personalize
+
+    meta = {n: p.detach().clone() for n, p in small_model.named_parameters()}
+    events = driver_events(8, seed=3)
+    # Zero inner steps leave the weights as they are: equal error is no evidence.
+    out = personalize(small_model, meta, events, AdaptConfig(steps=0), steps=0)
+    assert out.validation_events > 0 and out.validation_after == out.validation_before
+    assert out.activated is False
+    single = personalize(small_model, meta, events[:1], AdaptConfig(steps=2, lr=1e-3))
+    assert single.validation_events == 0 and single.activated is False
+
+
+# 4 ------------------------------------------------------------------------------------------
+
+SECRET = "VerySecretFleetKey-123456"
+
+
+@pytest.mark.parametrize(
+    "env",
+    [
+        {"api_keys": f"fleetA:{SECRET},fleetB:short"},
+        {"api_keys": f"fleetA:{SECRET},fleetA2:{SECRET}"},
+        {"api_keys": f"fleetA:{SECRET}", "admin_key": SECRET},
+        {"api_keys": f"fleetA:{SECRET}", "admin_key": "changeme"},
+    ],
+)
+def test_settings_errors_never_echo_a_key(env: dict[str, str]) -> None:
+    with pytest.raises(ValidationError) as info:
+        Settings(**env)  # type: ignore[arg-type]
+    assert SECRET not in str(info.value) and SECRET not in repr(info.value.errors())
+
+
+def test_a_start_up_error_prints_no_key(tmp_path: Path) -> None:
+    env = {
+        **os.environ,
+        "METAFOLLOWER_API_KEYS": f"fleetA:{SECRET},fleetB:short",
+        "METAFOLLOWER_DATABASE_URL": f"sqlite:///{tmp_path / 'x.db'}",
+    }
+    proc = subprocess.run(
+        [sys.executable, "-c", "import service.main"],
+        env=env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode != 0
+    assert "METAFOLLOWER_API_KEYS" in proc.stderr or "api_keys" in proc.stderr
+    assert SECRET not in proc.stderr + proc.stdout
+
+
+def test_fleet_keys_have_no_plain_repr() -> None:
+    s = Settings(api_keys=f"fleetA:{SECRET}", admin_key="admin-key-0123456789")  # type: ignore[arg-type]
+    assert SECRET not in repr(s) and SECRET not in str(s.model_dump())
+
+
+# 6 ------------------------------------------------------------------------------------------
+
+
+def test_an_oversized_chunked_body_is_413_while_streaming(artifact_dir, tmp_path) -> None:
+    url = f"sqlite:///{tmp_path / 'service.db'}"
+    settings_ = make_settings(url, artifact_dir, tmp_path, max_body_bytes=10_000)
+    with TestClient(create_app(settings_)) as c:
+        c.put("/v1/drivers/alice", headers=A)
+        sent = 0
+
+        def chunks() -> Iterator[bytes]:
+            nonlocal sent
+            yield b'{"events": ['
+            for _ in range(1000):
+                sent += 1
+                yield b'{"event_id": "x", "dt": 0.1, "spacing": [1, 2, 3]},' * 10
+
+        r = c.post(
+            "/v1/drivers/alice/events",
+            headers={**A, "content-type": "application/json"},
+            content=chunks(),
+        )
+        assert "content-length" not in r.request.headers
+        assert r.status_code == 413 and r.headers["content-type"] == PROBLEM, r.text
+        assert c.get("/v1/drivers/alice", headers=A).json()["event_count"] == 0
+
+
+# 8 ------------------------------------------------------------------------------------------
+
+
+def test_booleans_are_not_numbers(sqlite_client: TestClient) -> None:
+    body = {"dt": 0.1, "spacing": [10, 10], "follower_speed": [False, True], "leader_speed": [1, 1]}
+    r = sqlite_client.post("/v1/drivers/bob/predict", headers=A, json=body)
+    assert r.status_code == 422 and "follower_speed[0]" in r.json()["detail"], r.text
+    assert (
+        sqlite_client.post("/v1/drivers/bob/predict", headers=A, json={**body, "dt": True})
+    ).status_code == 422
+    ints = {**body, "follower_speed": [10, 11]}  # JSON integers are numbers
+    assert sqlite_client.post("/v1/drivers/bob/predict", headers=A, json=ints).status_code == 200
+
+
+def test_405_lists_every_method_of_the_path(sqlite_client: TestClient) -> None:
+    r = sqlite_client.post("/v1/drivers/alice", headers=A)
+    assert r.status_code == 405 and r.headers["content-type"] == PROBLEM
+    assert {m.strip() for m in r.headers["allow"].split(",")} >= {"GET", "PUT", "DELETE"}
+    r = sqlite_client.get("/v1/drivers/alice/predict", headers=A)
+    assert r.status_code == 405 and r.headers["allow"] == "POST"
+
+
+@pytest.mark.parametrize("raw", ["a%C2%84b", "a%00b", "a%7Fb", "a%E2%80%A8b", "a%09b"])
+def test_driver_ids_refuse_control_characters(sqlite_client: TestClient, raw: str) -> None:
+    r = sqlite_client.put(f"/v1/drivers/{raw}", headers=A)
+    assert r.status_code == 422 and r.headers["content-type"] == PROBLEM, (raw, r.text)
+
+
+def test_event_ids_refuse_control_characters(sqlite_client: TestClient) -> None:
+    sqlite_client.put("/v1/drivers/alice", headers=A)
+    ev = event_json(driver_events(1)[0], event_id="e\u0084")
+    r = sqlite_client.post("/v1/drivers/alice/events", headers=A, json={"events": [ev]})
+    assert r.status_code == 422
+
+
+def test_derived_accelerations_are_bounded_before_storage(sqlite_client: TestClient) -> None:
+    c = sqlite_client
+    c.put("/v1/drivers/alice", headers=A)
+    ev = event_json(driver_events(1)[0])
+    n = len(ev["follower_speed"])
+    ev["follower_speed"] = [0.0] * (n // 2) + [60.0] * (n - n // 2)  # 0 → 60 m/s in 0.1 s
+    r = c.post("/v1/drivers/alice/events", headers=A, json={"events": [ev]})
+    assert r.status_code == 422 and "events[0].follower_speed" in r.json()["detail"], r.text
+    assert c.get("/v1/drivers/alice", headers=A).json()["event_count"] == 0
+
+
+def test_openapi_declares_problem_documents_and_error_answers(sqlite_client: TestClient) -> None:
+    doc = sqlite_client.get("/openapi.json").json()
+    assert "Problem" in doc["components"]["schemas"]
+    for path, ops in doc["paths"].items():
+        for method, op in ops.items():
+            for status, resp in op["responses"].items():
+                if status.startswith(("4", "5")):
+                    assert list(resp.get("content", {})) == [PROBLEM], (method, path, status)
+    events = doc["paths"]["/v1/drivers/{driver_id}/events"]["post"]["responses"]
+    assert {"401", "404", "409", "413", "422", "429"} <= set(events)
+    assert "404" in doc["paths"]["/v1/drivers/{driver_id}"]["get"]["responses"]
+    assert "403" in doc["paths"]["/v1/admin/jobs"]["get"]["responses"]
+    adapt = doc["paths"]["/v1/drivers/{driver_id}/adapt"]["post"]
+    assert "409" in adapt["responses"]
+    schemas = doc["components"]["schemas"]
+    assert "the active model's dt" in json.dumps(schemas["History"]["properties"]["dt"])
+    assert "at most" in json.dumps(schemas["AdaptIn"]["properties"]["steps"])
+    assert "warmup" in schemas["RolloutIn"].get("description", "")
+
+
+# 5 ------------------------------------------------------------------------------------------
+
+
+def test_deletion_and_activation_reach_another_instance_at_once(db_url, artifact_dir, tmp_path):
+    """Two app instances on one database (as two workers): no cache TTL to wait for."""
+    from service import store
+    from service.personalize import pack_delta
+
+    settings_ = make_settings(db_url, artifact_dir, tmp_path, cache_ttl_s=3600)
+    ev = driver_events(1)[0]
+    h = history_json(ev)
+    with TestClient(create_app(settings_)) as one, TestClient(create_app(settings_)) as two:
+        two.put("/v1/drivers/dana", headers=A)
+        assert one.post("/v1/drivers/dana/predict", headers=A, json=h).json()["personalized"] is False
+        state = two.app.state.mf  # type: ignore[attr-defined]
+        model = state.registry.active
+        delta = {n: torch.full_like(p, 0.01) for n, p in model.meta_init.items()}
+        data, digest = pack_delta(delta)
+        with state.db.writing() as s:
+            driver = store.get_driver(s, fleet_id=state.keys.fleet_id("fleet-a"), driver_id="dana")
+            s.add(
+                store.Adaptation(
+                    driver_pk=driver.id,
+                    artifact_version=model.version,
+                    delta=data,
+                    delta_sha256=digest,
+                    steps=1,
+                    events_used=1,
+                    validation_events=1,
+                    support_loss_before=1.0,
+                    support_loss_after=0.5,
+                    validation_before=1.0,
+                    validation_after=0.5,
+                    activated=True,
+                    reason="test",
+                    duration_s=0.0,
+                )
+            )
+        p = one.post("/v1/drivers/dana/predict", headers=A, json=h).json()
+        assert p["personalized"] is True
+        assert two.delete("/v1/drivers/dana", headers=A).status_code == 204
+        t0 = time.perf_counter()
+        p = one.post("/v1/drivers/dana/predict", headers=A, json=h).json()
+        assert p["personalized"] is False and time.perf_counter() - t0 < 5
+        assert np.isfinite(p["acceleration"])
+        assert one.get("/v1/admin/jobs", headers=ADMIN).status_code == 200
