@@ -6,6 +6,8 @@ import numpy as np
 from fastapi import APIRouter
 
 from metafollower import inference
+from metafollower.idm import IDM_BOUNDS
+from metafollower.simulate import MAX_ACCEL, MAX_DECEL
 from service import actions
 from service.deps import FleetDep, StateDep
 from service.schemas import (
@@ -23,6 +25,19 @@ from service.schemas import (
 from service.validation import check_histories, check_rollout
 
 router = APIRouter(prefix="/v1/drivers", tags=["serving"])
+_IDM_LO = np.array([IDM_BOUNDS[k][0] for k in IDM_FIELDS])
+_IDM_HI = np.array([IDM_BOUNDS[k][1] for k in IDM_FIELDS])
+
+
+def physical(accel: np.ndarray, idm: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """What the service answers: the acceleration within the simulator's limits (a rollout
+    from the same state is clamped there too) and the IDM parameters within their bounds.
+
+    The network's raw one-step acceleration is unbounded: IDM's interaction term grows as
+    (s*/s)², so a gap of centimetres at speed gives hundreds of thousands of m/s².
+    """
+    accel = np.clip(np.nan_to_num(accel, nan=-MAX_DECEL), -MAX_DECEL, MAX_ACCEL)
+    return accel, (np.clip(idm, _IDM_LO, _IDM_HI) if idm is not None else None)
 
 
 def _predict(
@@ -36,6 +51,7 @@ def _predict(
         [inference.History(h.spacing, h.follower_speed, h.leader_speed) for h in histories],
         dt=model.dt,
     )
+    accel, idm = physical(accel, idm)
     return [
         PredictOut(
             acceleration=float(accel[i]),
@@ -87,12 +103,15 @@ def rollout(driver_id: DriverId, body: RolloutIn, state: StateDep, fleet: FleetD
         else None,
     )
     n = len(body.leader_speed)
-    params = result.params[0, start : start + n] if result.params is not None else None
+    accel, params = physical(
+        result.follower_accel[0, start : start + n],
+        result.params[0, start : start + n] if result.params is not None else None,
+    )
     step = int(result.collision_step[0])
     return RolloutOut(
         spacing=_floats(result.spacing[0, start : start + n]),
         follower_speed=_floats(result.follower_speed[0, start : start + n]),
-        follower_accel=_floats(result.follower_accel[0, start : start + n]),
+        follower_accel=_floats(accel),
         idm_params=IDMSeriesOut(**{k: _floats(params[:, j]) for j, k in enumerate(IDM_FIELDS)})
         if params is not None
         else None,
