@@ -7,15 +7,49 @@ from datetime import datetime
 from typing import Annotated, Any, Literal
 
 from fastapi import Path
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+import numpy as np
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 from metafollower.events import MAX_SPEED
 
-Spacing = Annotated[float, Field(gt=0.0, le=1000.0, allow_inf_nan=False)]
-Speed = Annotated[float, Field(ge=0.0, le=MAX_SPEED, allow_inf_nan=False)]
-Accel = Annotated[float, Field(ge=-30.0, le=30.0, allow_inf_nan=False)]
-Dt = Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False, description="sample interval, s")]
-ID_PATTERN = r"^[^\s/?#]+$"  # printable, no whitespace, usable in a URL path
+MAX_ACCEL_STORED = 30.0  # m/s², given or derived from the speeds; beyond it a unit error
+
+
+def _positive_in_float32(value: float) -> float:
+    """Series are stored as float32: a spacing that rounds to 0 there is not > 0."""
+    if not np.float32(value) > 0:
+        raise ValueError("must be > 0 in float32 (the stored precision); this rounds to 0")
+    return value
+
+
+# strict: a JSON boolean is not a number (JSON integers still are).
+Spacing = Annotated[
+    float,
+    Field(gt=0.0, le=1000.0, allow_inf_nan=False, strict=True, description="gap, m"),
+    AfterValidator(_positive_in_float32),
+]
+Speed = Annotated[
+    float, Field(ge=0.0, le=MAX_SPEED, allow_inf_nan=False, strict=True, description="m/s")
+]
+Accel = Annotated[
+    float,
+    Field(
+        ge=-MAX_ACCEL_STORED, le=MAX_ACCEL_STORED, allow_inf_nan=False, strict=True, description="m/s²"
+    ),
+]
+Dt = Annotated[
+    float,
+    Field(
+        gt=0.0,
+        le=1.0,
+        allow_inf_nan=False,
+        strict=True,
+        description="sample interval, s; must equal the active model's dt "
+        "(GET /v1/models/active: manifest.model_config.dt), else 422",
+    ),
+]
+# Printable, no whitespace, no control characters (C0, DEL, C1), usable in a URL path.
+ID_PATTERN = r"^[^\x00-\x20\x7f-\x9f\s/?#]+$"
 ExternalId = Annotated[str, Field(min_length=1, max_length=128, pattern=ID_PATTERN)]
 DriverId = Annotated[
     str,

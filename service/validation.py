@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from service.config import Settings
 from service.problems import invalid
 from service.registry import ActiveModel
-from service.schemas import EventIn, History, RolloutIn
+from service.schemas import MAX_ACCEL_STORED, EventIn, History, RolloutIn
+from service.store import PreparedEvent
 
 
 def check_dt(dt: float, model: ActiveModel, field: str) -> None:
@@ -61,3 +64,19 @@ def check_rollout(body: RolloutIn, model: ActiveModel, settings: Settings) -> No
         )
     if body.warmup is not None:
         check_history(body.warmup, model, settings, "warmup.")
+
+
+def check_derived_accel(prepared: list[PreparedEvent]) -> None:
+    """An acceleration derived from the speeds is held to the bounds of a given one."""
+    for i, ev in enumerate(prepared):
+        if not ev.accel_derived:
+            continue
+        accel = ev.series[3]
+        j = int(np.argmax(np.abs(accel)))
+        if not abs(float(accel[j])) <= MAX_ACCEL_STORED:
+            raise invalid(
+                f"events[{i}].follower_speed",
+                f"implies an acceleration of {float(accel[j]):.1f} m/s² around sample {j} "
+                f"(at most {MAX_ACCEL_STORED:g} in magnitude): check the units, or send "
+                "follower_accel",
+            )

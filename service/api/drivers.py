@@ -22,7 +22,7 @@ from service.schemas import (
     EventSummary,
     JobAccepted,
 )
-from service.validation import check_events
+from service.validation import check_derived_accel, check_events
 
 router = APIRouter(prefix="/v1/drivers", tags=["drivers"])
 MAX_LIMIT = 10_000
@@ -118,6 +118,7 @@ def post_events(
         )
         for e in body.events
     ]
+    check_derived_accel(prepared)
     from sqlalchemy.exc import IntegrityError
 
     try:
