@@ -20,6 +20,7 @@ from metafollower.model import CarFollower
 from metafollower.simulate import Batch, spacing_mse
 
 EVENT_WINDOW = 150  # samples: long events are cut to the length the network was trained on
+MIN_HELD_OUT = 1  # held-out windows a delta must improve on (strictly) to be activated
 
 
 @dataclass
@@ -89,6 +90,8 @@ def personalize(
     baseline = current if current is not None else meta_init
     served = "its previous delta" if current is not None else "the population model"
     val_before = val_after = None
+    if validation is not None and validation.shape[0] < MIN_HELD_OUT:
+        validation = None
     if validation is not None:
         val_before, val_after = _loss(net, baseline, validation), _loss(net, fast, validation)
         activated = math.isfinite(val_after) and val_after < val_before
@@ -98,13 +101,11 @@ def personalize(
             else f"kept {served}: validation spacing MSE {val_after:.3g} m² "
             f"is not below {val_before:.3g} m²"
         )
-    else:
-        ref = _loss(net, baseline, support) if current is not None else before
-        activated = math.isfinite(after) and after <= ref
+    else:  # no evidence: the adaptation events cannot judge the weights fitted to them
+        activated = False
         reason = (
-            f"no held-out events: judged on the adaptation events ({after:.3g} m² vs {ref:.3g} m²)"
-            if activated
-            else f"kept {served}: no held-out events and no improvement on the adaptation events"
+            f"kept {served}: no held-out events to judge the delta "
+            f"(at least {MIN_HELD_OUT} needed; store more events)"
         )
     return Outcome(
         params=fast if activated else baseline,
