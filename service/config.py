@@ -5,7 +5,9 @@ from __future__ import annotations
 from functools import lru_cache
 from pathlib import Path
 
-from pydantic import SecretStr, field_validator, model_validator
+from typing import Any
+
+from pydantic import SecretStr, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -29,8 +31,15 @@ def _check_secret(value: str, what: str) -> None:
         raise ValueError(f"{what} is a placeholder or shorter than {MIN_KEY_LENGTH} characters")
 
 
+class SettingsError(ValueError):
+    """Refused settings: which variable and why, never the value given (keys among them)."""
+
+
 class Settings(BaseSettings):
-    model_config = SettingsConfigDict(env_prefix="METAFOLLOWER_", env_file=".env", extra="ignore")
+    # hide_input_in_errors: a refused setting never echoes its value (keys among them).
+    model_config = SettingsConfigDict(
+        env_prefix="METAFOLLOWER_", env_file=".env", extra="ignore", hide_input_in_errors=True
+    )
 
     database_url: str = "sqlite:///./metafollower.db"
     artifact: Path = DEFAULT_ARTIFACT
@@ -51,6 +60,18 @@ class Settings(BaseSettings):
     max_adapt_steps: int = 50
     log_level: str = "INFO"
     log_json: bool = True
+
+    def __init__(self, **values: Any) -> None:
+        try:
+            super().__init__(**values)
+        except ValidationError as e:
+            # pydantic keeps each refused input in e.errors(): none of it leaves this frame.
+            lines = [
+                f"{'METAFOLLOWER_' + '.'.join(map(str, err['loc'])).upper() if err['loc'] else 'settings'}: "
+                f"{err['msg']}"
+                for err in e.errors(include_input=False, include_context=False, include_url=False)
+            ]
+            raise SettingsError("invalid settings: " + "; ".join(lines)) from None
 
     @field_validator("api_keys")
     @classmethod

@@ -17,12 +17,11 @@ import torch
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from pydantic import ValidationError
 from service_fixtures import A, ADMIN, driver_events, event_json, history_json, make_settings
 
 from metafollower.idm import IDM_BOUNDS
 from metafollower.simulate import MAX_ACCEL, MAX_DECEL
-from service.config import Settings
+from service.config import Settings, SettingsError
 from service.main import create_app
 
 PROBLEM = "application/problem+json"
@@ -83,7 +82,9 @@ _spacing = st.floats(min_value=1e-3, max_value=1000.0, allow_nan=False)
 _speed = st.floats(min_value=0.0, max_value=70.0, allow_nan=False)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(
     st.integers(min_value=1, max_value=40).flatmap(
         lambda n: st.tuples(
@@ -125,7 +126,9 @@ def test_a_delta_is_activated_only_on_held_out_evidence(sqlite_client: TestClien
     c = sqlite_client
     c.put("/v1/drivers/solo", headers=A)
     ev = driver_events(1)[0]
-    assert c.post("/v1/drivers/solo/events", headers=A, json={"events": [event_json(ev)]}).is_success
+    assert c.post(
+        "/v1/drivers/solo/events", headers=A, json={"events": [event_json(ev)]}
+    ).is_success
     r = c.post("/v1/drivers/solo/adapt", headers=A, json={"wait": True}).json()
     assert r["validation_events"] == 0 and r["activated"] is False, r
     assert "held-out" in r["reason"]
@@ -162,9 +165,15 @@ SECRET = "VerySecretFleetKey-123456"
     ],
 )
 def test_settings_errors_never_echo_a_key(env: dict[str, str]) -> None:
-    with pytest.raises(ValidationError) as info:
+    with pytest.raises(SettingsError) as info:
         Settings(**env)  # type: ignore[arg-type]
-    assert SECRET not in str(info.value) and SECRET not in repr(info.value.errors())
+    assert SECRET not in str(info.value) and SECRET not in repr(info.value)
+    assert (
+        info.value.__cause__ is None
+        and info.value.__context__ is None
+        or (SECRET not in str(info.value.__context__))
+    )
+    assert "METAFOLLOWER_" in str(info.value)
 
 
 def test_a_start_up_error_prints_no_key(tmp_path: Path) -> None:
@@ -297,7 +306,9 @@ def test_deletion_and_activation_reach_another_instance_at_once(db_url, artifact
     h = history_json(ev)
     with TestClient(create_app(settings_)) as one, TestClient(create_app(settings_)) as two:
         two.put("/v1/drivers/dana", headers=A)
-        assert one.post("/v1/drivers/dana/predict", headers=A, json=h).json()["personalized"] is False
+        assert (
+            one.post("/v1/drivers/dana/predict", headers=A, json=h).json()["personalized"] is False
+        )
         state = two.app.state.mf  # type: ignore[attr-defined]
         model = state.registry.active
         delta = {n: torch.full_like(p, 0.01) for n, p in model.meta_init.items()}
