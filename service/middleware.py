@@ -5,6 +5,7 @@ from __future__ import annotations
 import time
 
 import structlog
+from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service import metrics
@@ -13,8 +14,12 @@ from service.problems import PROBLEM_JSON
 log = structlog.get_logger("metafollower.http")
 
 
-class BodyTooLarge(Exception):
-    pass
+class BodyTooLarge(HTTPException):
+    """Raised from `receive` while the body streams in. An HTTPException, because FastAPI
+    turns any other error met while reading a body into a 400."""
+
+    def __init__(self, limit: int):
+        super().__init__(413, f"request body over {limit} bytes")
 
 
 class BodyLimit:
@@ -39,13 +44,21 @@ class BodyLimit:
             if message["type"] == "http.request":
                 seen += len(message.get("body", b""))
                 if seen > self.limit:
-                    raise BodyTooLarge
+                    raise BodyTooLarge(self.limit)
             return message
 
+        started = False
+
+        async def tracked(message: Message) -> None:
+            nonlocal started
+            started = started or message["type"] == "http.response.start"
+            await send(message)
+
         try:
-            await self.app(scope, limited, send)
-        except BodyTooLarge:
-            await self._reject(send)
+            await self.app(scope, limited, tracked)
+        except BodyTooLarge:  # raised where no exception handler saw it
+            if not started:
+                await self._reject(send)
 
     async def _reject(self, send: Send) -> None:
         body = (
