@@ -9,7 +9,7 @@ import structlog
 from fastapi import FastAPI
 
 from metafollower import __version__
-from service import logs, problems
+from service import logs, openapi, problems
 from service.api import admin, drivers, health, jobs, models, serving, style
 from service.config import Settings, get_settings
 from service.middleware import BodyLimit, RequestMetrics
@@ -40,6 +40,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
     )
     problems.install(app)
+    openapi.install(app)
     for router in (
         health.router,
         models.router,

@@ -58,6 +58,22 @@ DriverId = Annotated[
 HARD_SAMPLE_CAP = 1_000_000  # the schema's own bound; the configured caps are lower
 
 
+class ProblemError(BaseModel):
+    loc: str = Field(description="the field, dotted with indices: events[0].spacing[3]")
+    msg: str
+
+
+class Problem(BaseModel):
+    """An error (RFC 9457 problem details), served as application/problem+json."""
+
+    type: str = "about:blank"
+    title: str
+    status: int
+    detail: str
+    instance: str | None = None
+    errors: list[ProblemError] | None = Field(default=None, description="on 422: each field")
+
+
 class _Body(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
@@ -154,7 +170,10 @@ class DriverOut(BaseModel):
 
 class AdaptIn(_Body):
     steps: int | None = Field(
-        default=None, ge=0, description="inner steps; default: the artifact's K"
+        default=None,
+        ge=0,
+        description="inner steps; default: the artifact's K; at most "
+        "METAFOLLOWER_MAX_ADAPT_STEPS (50 by default), else 422",
     )
     wait: bool = True
 
@@ -210,6 +229,11 @@ class BatchPredictOut(BaseModel):
 
 
 class RolloutIn(_Body):
+    """A closed-loop rollout behind `leader_speed`. Its start is either initial_spacing +
+    initial_follower_speed (held for the network's window) or an observed warmup history
+    ending at the first step, not both (422 otherwise); warmup.dt must equal dt, and dt the
+    active model's; at most METAFOLLOWER_MAX_ROLLOUT_STEPS leader samples."""
+
     dt: Dt
     leader_speed: list[Speed] = Field(min_length=2, max_length=HARD_SAMPLE_CAP)
     initial_spacing: Spacing | None = None
