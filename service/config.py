@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
-
 from typing import Any
 
 from pydantic import SecretStr, ValidationError, field_validator, model_validator
@@ -67,8 +66,7 @@ class Settings(BaseSettings):
         except ValidationError as e:
             # pydantic keeps each refused input in e.errors(): none of it leaves this frame.
             lines = [
-                f"{'METAFOLLOWER_' + '.'.join(map(str, err['loc'])).upper() if err['loc'] else 'settings'}: "
-                f"{err['msg']}"
+                f"{_variable(err['loc'])}: {err['msg']}"
                 for err in e.errors(include_input=False, include_context=False, include_url=False)
             ]
             raise SettingsError("invalid settings: " + "; ".join(lines)) from None
@@ -105,6 +103,10 @@ class Settings(BaseSettings):
     @property
     def is_sqlite(self) -> bool:
         return self.database_url.startswith("sqlite")
+
+
+def _variable(loc: tuple[int | str, ...]) -> str:
+    return "METAFOLLOWER_" + ".".join(map(str, loc)).upper() if loc else "settings"
 
 
 def parse_fleet_keys(text: str) -> dict[str, str]:

@@ -6,8 +6,8 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from fastapi import Path
 import numpy as np
+from fastapi import Path
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 from metafollower.events import MAX_SPEED
@@ -34,7 +34,11 @@ Speed = Annotated[
 Accel = Annotated[
     float,
     Field(
-        ge=-MAX_ACCEL_STORED, le=MAX_ACCEL_STORED, allow_inf_nan=False, strict=True, description="m/s²"
+        ge=-MAX_ACCEL_STORED,
+        le=MAX_ACCEL_STORED,
+        allow_inf_nan=False,
+        strict=True,
+        description="m/s²",
     ),
 ]
 Dt = Annotated[

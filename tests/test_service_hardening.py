@@ -17,7 +17,7 @@ import torch
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from service_fixtures import A, ADMIN, driver_events, event_json, history_json, make_settings
+from service_fixtures import ADMIN, A, driver_events, event_json, history_json, make_settings
 
 from metafollower.idm import IDM_BOUNDS
 from metafollower.simulate import MAX_ACCEL, MAX_DECEL
@@ -168,11 +168,7 @@ def test_settings_errors_never_echo_a_key(env: dict[str, str]) -> None:
     with pytest.raises(SettingsError) as info:
         Settings(**env)  # type: ignore[arg-type]
     assert SECRET not in str(info.value) and SECRET not in repr(info.value)
-    assert (
-        info.value.__cause__ is None
-        and info.value.__context__ is None
-        or (SECRET not in str(info.value.__context__))
-    )
+    assert info.value.__cause__ is None and SECRET not in str(info.value.__context__)
     assert "METAFOLLOWER_" in str(info.value)
 
 
