@@ -35,18 +35,29 @@ def active_model(state: AppState) -> ActiveModel:
 def driver_weights(
     state: AppState, *, fleet_id: int, driver_id: str
 ) -> tuple[ActiveModel, DriverWeights]:
-    """The weights to serve a driver: cached; on a miss one query for the active delta."""
+    """The weights to serve a driver.
+
+    With `consistency = "strict"` (the default) every call reads the id of the driver's
+    active delta (one index-only query) and uses the cached weights only if they came from
+    that delta: a deletion or an activation made through any worker or instance is seen by
+    the next request. With "ttl" a cached entry is trusted until the cache TTL.
+    """
     model = active_model(state)
     key = (fleet_id, driver_id)
     cached = state.registry.cache.get(key, model.version)
-    if cached is not None:
+    if state.settings.consistency == "ttl" and cached is not None:
         return model, cached
     with state.db.reading() as s:
-        data = store.active_delta_bytes(
+        current = store.active_adaptation_id(
             s, fleet_id=fleet_id, driver_id=driver_id, version=model.version
         )
+        if cached is not None and cached.adaptation_id == current:
+            return model, cached
+        data = store.delta_bytes(s, adaptation_id=current) if current is not None else None
+    if data is None:
+        current = None  # deleted between the two reads: the population model
     weights = DriverWeights(
-        model.version, Weights.of(weights_with_delta(model, data)), data is not None
+        model.version, Weights.of(weights_with_delta(model, data)), data is not None, current
     )
     state.registry.cache.put(key, weights)
     return model, weights

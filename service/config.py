@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from pydantic import SecretStr, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -47,7 +47,10 @@ class Settings(BaseSettings):
     artifact_dir: Path = Path("./artifacts")  # where retraining jobs write new artifacts
     auto_migrate: bool = True  # apply Alembic migrations at start-up
     cache_size: int = 4096  # drivers whose adapted weights stay in memory (LRU)
-    cache_ttl_s: float = 30.0  # re-check the database after this long (several instances)
+    # "strict": each prediction reads the driver's active delta id (a deletion or activation
+    # on any worker is seen at once); "ttl": trust the cache until cache_ttl_s.
+    consistency: Literal["strict", "ttl"] = "strict"
+    cache_ttl_s: float = 30.0  # with "ttl": re-read the database after this long
     model_refresh_s: float = 10.0  # follow an activation made by another worker or instance
     job_workers: int = 1
     torch_threads: int = 1  # small tensors: one thread per request beats shared threads

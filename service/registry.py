@@ -56,11 +56,13 @@ class DriverWeights:
     version: str
     weights: Weights  # torch and NumPy forms, built once per cached driver
     personalized: bool
+    adaptation_id: int | None = None  # the stored delta these weights came from
 
 
 class DriverCache:
-    """Bounded LRU of (fleet, driver) → weights for one model version, with a TTL so that
-    several instances sharing a database see each other's adaptations eventually."""
+    """Bounded LRU of (fleet, driver) → weights for one model version. With the per-request
+    check (the default) an entry is used only while it matches the driver's stored delta;
+    otherwise the TTL bounds how long another instance's change goes unseen."""
 
     def __init__(self, size: int, ttl_s: float):
         self.size, self.ttl_s = size, ttl_s

@@ -192,12 +192,16 @@ def active_adaptation(session: Session, *, driver_pk: int, version: str) -> Adap
     return session.scalar(query)
 
 
-def active_delta_bytes(
+def active_adaptation_id(
     session: Session, *, fleet_id: int, driver_id: str, version: str
-) -> bytes | None:
-    """The serving path's one query: the driver's active delta for `version`, if any."""
+) -> int | None:
+    """The id of the driver's active delta for `version` (None: the population model).
+
+    One index-only lookup (the drivers' unique key, then ix_adaptations_lookup): what every
+    prediction reads to see a deletion or an activation made by any worker or instance.
+    """
     query = (
-        select(Adaptation.delta)
+        select(Adaptation.id)
         .join(Driver, Driver.id == Adaptation.driver_pk)
         .where(
             Driver.fleet_id == fleet_id,
@@ -209,6 +213,10 @@ def active_delta_bytes(
         .limit(1)
     )
     return session.scalar(query)
+
+
+def delta_bytes(session: Session, *, adaptation_id: int) -> bytes | None:
+    return session.scalar(select(Adaptation.delta).where(Adaptation.id == adaptation_id))
 
 
 def artifact_rows(session: Session) -> list[Artifact]:
