@@ -7,6 +7,7 @@ from contextlib import asynccontextmanager
 
 import structlog
 from fastapi import FastAPI
+from fastapi_offline import FastAPIOffline
 
 from metafollower import __version__
 from service import logs, openapi, problems
@@ -16,6 +17,7 @@ from service.middleware import BodyLimit, RequestMetrics
 from service.startup import build_state
 
 log = structlog.get_logger("metafollower.service")
+DOCS_ASSETS = "/docs/assets"
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -33,7 +35,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             app.state.mf.db.dispose()
 
     logs.configure(settings.log_level, settings.log_json)
-    app = FastAPI(
+    # /docs and /redoc from assets installed with the service (fastapi-offline bundles Swagger
+    # UI and ReDoc): the page works where no CDN is reachable, as on many fleet back-ends.
+    app = FastAPIOffline(
+        static_url=DOCS_ASSETS,
         title="MetaFollower",
         version=__version__,
         summary="Personalised car-following: a meta-learned LSTM-IDM adapted to each driver.",

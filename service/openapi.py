@@ -8,6 +8,7 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
+from service import bodies
 from service.problems import PROBLEM_JSON
 from service.schemas import Problem
 
@@ -65,6 +66,11 @@ def document(app: FastAPI) -> dict[str, Any]:
         routes=app.routes,
     )
     schemas = doc.setdefault("components", {}).setdefault("schemas", {})
+    for name, model in bodies.DECLARED.items():  # bodies parsed by service.bodies
+        schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
+        for sub, sub_schema in schema.pop("$defs", {}).items():
+            schemas.setdefault(sub, sub_schema)
+        schemas[name] = schema
     problem = Problem.model_json_schema(ref_template="#/components/schemas/{model}")
     schemas.update(problem.pop("$defs", {}))
     schemas["Problem"] = problem

@@ -337,3 +337,23 @@ def test_deletion_and_activation_reach_another_instance_at_once(db_url, artifact
         assert p["personalized"] is False and time.perf_counter() - t0 < 5
         assert np.isfinite(p["acceleration"])
         assert one.get("/v1/admin/jobs", headers=ADMIN).status_code == 200
+
+
+# The docs page ------------------------------------------------------------------------------
+
+
+def test_docs_page_and_its_assets_are_served_locally(sqlite_client: TestClient) -> None:
+    import re
+
+    page = sqlite_client.get("/docs")
+    assert page.status_code == 200 and "SwaggerUIBundle" in page.text
+    assert "cdn" not in page.text.lower() and "https://" not in page.text
+    assets = re.findall(r'(?:src|href)="([^"]+)"', page.text)
+    assert len(assets) >= 2
+    for url in assets:
+        assert url.startswith("/docs/assets/"), url
+        r = sqlite_client.get(url)
+        assert r.status_code == 200 and len(r.content) > 100, url
+    assert "'/openapi.json'" in page.text or '"/openapi.json"' in page.text
+    redoc = sqlite_client.get("/redoc")
+    assert redoc.status_code == 200 and "https://" not in redoc.text

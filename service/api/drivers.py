@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Response, status
+from fastapi import APIRouter, Depends, Query, Response, status
 
-from service import actions, store
+from service import actions, bodies, store
 from service.deps import FleetDep, StateDep
 from service.problems import Problem
 from service.schemas import (
@@ -100,9 +100,17 @@ def delete_driver(driver_id: DriverId, state: StateDep, fleet: FleetDep) -> Resp
     return Response(status_code=204)
 
 
-@router.post("/{driver_id}/events", response_model=EventsAccepted, status_code=201)
+@router.post(
+    "/{driver_id}/events",
+    response_model=EventsAccepted,
+    status_code=201,
+    openapi_extra=bodies.declare(EventsIn),
+)
 def post_events(
-    driver_id: DriverId, body: EventsIn, state: StateDep, fleet: FleetDep
+    driver_id: DriverId,
+    body: Annotated[EventsIn, Depends(bodies.parsed(EventsIn))],
+    state: StateDep,
+    fleet: FleetDep,
 ) -> EventsAccepted:
     """Store events (all or none); an event_id seen before with the same content is a duplicate."""
     model = actions.active_model(state)

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import numpy as np
-from fastapi import APIRouter
+from fastapi import APIRouter, Depends
 
 from metafollower import inference
 from metafollower.idm import IDM_BOUNDS
 from metafollower.simulate import MAX_ACCEL, MAX_DECEL
-from service import actions
+from service import actions, bodies
 from service.deps import FleetDep, StateDep
 from service.schemas import (
     IDM_FIELDS,
@@ -77,16 +79,30 @@ async def predict(
     return _predict(state, fleet.id, driver_id, [body])[0]
 
 
-@router.post("/{driver_id}/predict/batch", response_model=BatchPredictOut)
+@router.post(
+    "/{driver_id}/predict/batch",
+    response_model=BatchPredictOut,
+    openapi_extra=bodies.declare(BatchPredictIn),
+)
 def predict_batch(
-    driver_id: DriverId, body: BatchPredictIn, state: StateDep, fleet: FleetDep
+    driver_id: DriverId,
+    body: Annotated[BatchPredictIn, Depends(bodies.parsed(BatchPredictIn))],
+    state: StateDep,
+    fleet: FleetDep,
 ) -> BatchPredictOut:
     """Several histories of one driver at once."""
     return BatchPredictOut(predictions=_predict(state, fleet.id, driver_id, body.histories))
 
 
-@router.post("/{driver_id}/rollout", response_model=RolloutOut)
-def rollout(driver_id: DriverId, body: RolloutIn, state: StateDep, fleet: FleetDep) -> RolloutOut:
+@router.post(
+    "/{driver_id}/rollout", response_model=RolloutOut, openapi_extra=bodies.declare(RolloutIn)
+)
+def rollout(
+    driver_id: DriverId,
+    body: Annotated[RolloutIn, Depends(bodies.parsed(RolloutIn))],
+    state: StateDep,
+    fleet: FleetDep,
+) -> RolloutOut:
     """Simulate the driver behind a leader speed profile (closed loop, as in training)."""
     model, weights = actions.driver_weights(state, fleet_id=fleet.id, driver_id=driver_id)
     check_rollout(body, model, state.settings)
