@@ -46,6 +46,7 @@ def server(db_path: Path, *, env: dict[str, str] | None = None) -> Iterator[tupl
     settings = {
         "METAFOLLOWER_DATABASE_URL": f"sqlite:///{db_path}",
         "METAFOLLOWER_LOG_LEVEL": "WARNING",
+        "METAFOLLOWER_RATE_LIMIT": "",  # throughput is measured here, not the limit
     }
     with running_server({**settings, **(env or {})}) as running:
         yield running

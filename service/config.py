@@ -54,7 +54,9 @@ class Settings(BaseSettings):
     model_refresh_s: float = 10.0  # follow an activation made by another worker or instance
     job_workers: int = 1
     torch_threads: int = 1  # small tensors: one thread per request beats shared threads
-    max_body_bytes: int = 64 * 1024 * 1024
+    rate_limit: str = "6000/minute"  # per API key ("100/second;6000/minute"); "": none
+    rate_limit_storage: str = "memory://"  # per process; "redis://host:6379" shared
+    max_body_bytes: int = 16 * 1024 * 1024  # larger uploads: several requests
     max_events_per_request: int = 200
     max_event_samples: int = 36_000
     max_histories: int = 1024
@@ -82,6 +84,15 @@ class Settings(BaseSettings):
             return value
         return None
 
+    @field_validator("rate_limit")
+    @classmethod
+    def _rate_limit_parses(cls, value: str) -> str:
+        from limits import parse_many
+
+        if value.strip():
+            parse_many(value)  # ValueError names what it cannot read
+        return value
+
     @field_validator("admin_key")
     @classmethod
     def _admin_not_placeholder(cls, value: SecretStr | None) -> SecretStr | None:
@@ -94,13 +105,14 @@ class Settings(BaseSettings):
     def _admin_key_is_not_a_fleet_key(self) -> Settings:
         if self.admin_key and self.api_keys:
             admin = self.admin_key.get_secret_value()
-            if admin in parse_fleet_keys(self.api_keys.get_secret_value()).values():
+            fleet_keys = parse_fleet_keys(self.api_keys.get_secret_value())
+            if any(admin in keys for keys in fleet_keys.values()):
                 raise ValueError("METAFOLLOWER_ADMIN_KEY must differ from every fleet key")
         return self
 
     @property
-    def fleet_keys(self) -> dict[str, str]:
-        """Fleet name → key; empty when the service runs open."""
+    def fleet_keys(self) -> dict[str, tuple[str, ...]]:
+        """Fleet name → its keys; empty when the service runs open."""
         return parse_fleet_keys(self.api_keys.get_secret_value()) if self.api_keys else {}
 
     @property
@@ -112,19 +124,20 @@ def _variable(loc: tuple[int | str, ...]) -> str:
     return "METAFOLLOWER_" + ".".join(map(str, loc)).upper() if loc else "settings"
 
 
-def parse_fleet_keys(text: str) -> dict[str, str]:
-    keys: dict[str, str] = {}
+def parse_fleet_keys(text: str) -> dict[str, tuple[str, ...]]:
+    """Fleet → its keys. A fleet may be listed more than once: each of its keys is valid (a
+    new key goes live beside the old one, clients move over, then the old one is removed)."""
+    keys: dict[str, list[str]] = {}
     for item in filter(None, (part.strip() for part in text.split(","))):
         fleet, sep, key = item.partition(":")
         if not sep or not fleet.strip() or not key.strip():
             raise ValueError("METAFOLLOWER_API_KEYS must be 'fleet:key,fleet:key'")
-        _check_secret(key.strip(), f"the key of fleet {fleet.strip()!r}")
-        if fleet.strip() in keys:
-            raise ValueError(f"fleet {fleet.strip()!r} is listed twice in METAFOLLOWER_API_KEYS")
-        keys[fleet.strip()] = key.strip()
-    if len(set(keys.values())) != len(keys):
-        raise ValueError("two fleets share one key in METAFOLLOWER_API_KEYS")
-    return keys
+        _check_secret(key.strip(), f"a key of fleet {fleet.strip()!r}")
+        keys.setdefault(fleet.strip(), []).append(key.strip())
+    every = [k for ks in keys.values() for k in ks]
+    if len(set(every)) != len(every):
+        raise ValueError("a key is listed twice in METAFOLLOWER_API_KEYS (keys must differ)")
+    return {fleet: tuple(ks) for fleet, ks in keys.items()}
 
 
 @lru_cache

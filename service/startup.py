@@ -14,7 +14,7 @@ from service.config import Settings
 from service.db import Database, upgrade
 from service.jobs import JobRunner
 from service.registry import ActiveModel, DriverCache, Registry, configure_torch
-from service.security import DEFAULT_FLEET, KeyRing
+from service.security import DEFAULT_FLEET, KeyRing, RateLimiter
 from service.state import AppState
 
 log = structlog.get_logger("metafollower.service")
@@ -29,7 +29,8 @@ def build_state(settings: Settings) -> AppState:
     with db.writing() as s:
         fleet_ids = store.ensure_fleets(s, sorted(fleet_keys) or [DEFAULT_FLEET])
     admin = settings.admin_key.get_secret_value() if settings.admin_key else None
-    keys = KeyRing(fleet_keys, admin, fleet_ids)
+    limiter = RateLimiter(settings.rate_limit, settings.rate_limit_storage)
+    keys = KeyRing(fleet_keys, admin, fleet_ids, limiter if limiter.items else None)
     if keys.open:
         log.warning(
             "no METAFOLLOWER_API_KEYS: the service runs open, every caller is fleet 'default'"

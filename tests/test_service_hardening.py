@@ -357,3 +357,51 @@ def test_docs_page_and_its_assets_are_served_locally(sqlite_client: TestClient) 
     assert "'/openapi.json'" in page.text or '"/openapi.json"' in page.text
     redoc = sqlite_client.get("/redoc")
     assert redoc.status_code == 200 and "https://" not in redoc.text
+
+
+# Keys: rotation, rate limits, the security matrix ------------------------------------------
+
+
+def test_a_fleet_may_have_two_keys_at_once_for_rotation(artifact_dir, tmp_path) -> None:
+    from service_fixtures import ADMIN_KEY, FLEET_A, FLEET_B, KEY_A, KEY_B
+
+    url = f"sqlite:///{tmp_path / 'service.db'}"
+    new_a = "key-a-new-0123456789abcdef"
+    keys = f"{FLEET_A}:{KEY_A},{FLEET_B}:{KEY_B},{FLEET_A}:{new_a}"
+    s = make_settings(url, artifact_dir, tmp_path).model_copy(
+        update={"api_keys": Settings(api_keys=keys, admin_key=ADMIN_KEY).api_keys}
+    )
+    with TestClient(create_app(s)) as c:
+        assert c.put("/v1/drivers/alice", headers=A).status_code == 201
+        r = c.get("/v1/drivers/alice", headers={"X-API-Key": new_a})
+        assert r.status_code == 200  # the same fleet's driver under its new key
+        assert c.get("/v1/drivers/alice", headers={"X-API-Key": KEY_B}).status_code == 404
+    with pytest.raises(SettingsError, match="listed twice"):
+        Settings(api_keys=f"{FLEET_A}:{KEY_A},{FLEET_B}:{KEY_A}")
+
+
+def test_each_key_is_rate_limited_with_a_429_problem(artifact_dir, tmp_path) -> None:
+    from service_fixtures import B
+
+    url = f"sqlite:///{tmp_path / 'service.db'}"
+    with TestClient(
+        create_app(make_settings(url, artifact_dir, tmp_path, rate_limit="5/minute"))
+    ) as c:
+        codes = [c.get("/v1/drivers/x", headers=A).status_code for _ in range(7)]
+        assert codes[:5] == [404] * 5 and codes[5:] == [429, 429]
+        r = c.get("/v1/drivers/x", headers=A)
+        assert r.status_code == 429 and r.headers["content-type"] == PROBLEM
+        assert 1 <= int(r.headers["retry-after"]) <= 60
+        assert c.get("/v1/drivers/x", headers=B).status_code == 404  # B has its own budget
+    with pytest.raises(SettingsError, match="RATE_LIMIT"):
+        Settings(rate_limit="lots per hour")
+
+
+def test_security_matrix_every_route_refuses_other_callers(sqlite_client: TestClient) -> None:
+    from service_fixtures import KEY_A, KEY_B
+
+    from bench.reliability.security import matrix
+
+    out = matrix(sqlite_client, key_a=KEY_A, key_b=KEY_B)
+    assert out["operations"] >= 20 and out["calls"] == 3 * out["operations"]
+    assert out["not_refused"] == [] and out["fleet_a_intact"]
