@@ -18,7 +18,7 @@ from metafollower.inference import Weights
 from metafollower.personalize import personalize
 from service import metrics, store
 from service.personalize import pack_delta, weights_with_delta
-from service.problems import Problem
+from service.problems import Problem, invalid
 from service.registry import ActiveModel, DriverWeights
 from service.state import AppState
 
@@ -132,7 +132,14 @@ def adapt_driver(
 
 
 def register_model(state: AppState, *, path: str) -> dict[str, Any]:
-    """Verify an artifact directory fully (weights included) and record it."""
+    """Verify an artifact directory fully (weights included) and record it. Only a directory
+    inside METAFOLLOWER_ARTIFACT_DIR, unless METAFOLLOWER_ALLOW_ANY_ARTIFACT_PATH is set: the
+    admin key alone must not make the service load files from anywhere on the server."""
+    root = state.settings.artifact_dir.resolve()
+    if not state.settings.allow_any_artifact_path and not Path(path).resolve().is_relative_to(root):
+        raise invalid(
+            "path", "outside the artifact directory (METAFOLLOWER_ARTIFACT_DIR); not registered"
+        )
     try:
         loaded = ActiveModel.load(path)
     except ArtifactError as e:

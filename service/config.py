@@ -44,7 +44,8 @@ class Settings(BaseSettings):
     artifact: Path = DEFAULT_ARTIFACT
     api_keys: SecretStr | None = None  # "fleet:key,fleet:key"; unset: open, one default fleet
     admin_key: SecretStr | None = None  # unset: the admin API is disabled
-    artifact_dir: Path = Path("./artifacts")  # where retraining jobs write new artifacts
+    artifact_dir: Path = Path("./artifacts")  # retraining writes here; registration reads here
+    allow_any_artifact_path: bool = False  # register artifacts from outside artifact_dir too
     auto_migrate: bool = True  # apply Alembic migrations at start-up
     cache_size: int = 4096  # drivers whose adapted weights stay in memory (LRU)
     # "strict": each prediction reads the driver's active delta id (a deletion or activation

@@ -294,7 +294,7 @@ def test_body_size_cap(db_url, artifact_dir, tmp_path) -> None:
 def test_admin_switches_models_and_old_deltas_stop_serving(client: TestClient, tmp_path) -> None:
     events = _create(client)
     adapt = client.post("/v1/drivers/alice/adapt", headers=A).json()
-    second = tiny_artifact(tmp_path / "second", seed=5)
+    second = tiny_artifact(tmp_path / "retrained" / "second", seed=5)
     r = client.post("/v1/admin/models", headers=ADMIN, json={"path": str(second)})
     assert r.status_code == 201 and r.json()["active"] is False
     version = r.json()["version"]
@@ -318,14 +318,16 @@ def test_broken_artifacts_are_refused_and_the_old_one_keeps_serving(
     client: TestClient, tmp_path
 ) -> None:
     active = client.get("/v1/models/active", headers=A).json()["version"]
-    broken = tiny_artifact(tmp_path / "broken", seed=7)
+    broken = tiny_artifact(tmp_path / "retrained" / "broken", seed=7)
     registered = client.post("/v1/admin/models", headers=ADMIN, json={"path": str(broken)}).json()
     weights = broken / "weights.safetensors"
     weights.write_bytes(weights.read_bytes()[:-1] + b"\x00")
     r = client.post(f"/v1/admin/models/{registered['version']}/activate", headers=ADMIN)
     assert r.status_code == 409 and "keeps serving" in r.json()["detail"]
     assert client.get("/v1/models/active", headers=A).json()["version"] == active
-    r = client.post("/v1/admin/models", headers=ADMIN, json={"path": str(tmp_path / "nowhere")})
+    r = client.post(
+        "/v1/admin/models", headers=ADMIN, json={"path": str(tmp_path / "retrained" / "nowhere")}
+    )
     assert r.status_code == 422 and "artifact refused" in r.json()["detail"]
     assert client.post("/v1/admin/models/not-a-version/activate", headers=ADMIN).status_code == 404
 
@@ -417,7 +419,7 @@ def test_an_activation_elsewhere_reaches_this_instance(db_url, artifact_dir, tmp
 
     from service.main import create_app
 
-    other = tiny_artifact(tmp_path / "other", seed=3)
+    other = tiny_artifact(tmp_path / "retrained" / "other", seed=3)
     settings = make_settings(db_url, artifact_dir, tmp_path, model_refresh_s=0.2)
     with TestClient(create_app(settings)) as one, TestClient(create_app(settings)) as two:
         version = one.post("/v1/admin/models", headers=ADMIN, json={"path": str(other)}).json()[

@@ -405,3 +405,20 @@ def test_security_matrix_every_route_refuses_other_callers(sqlite_client: TestCl
     out = matrix(sqlite_client, key_a=KEY_A, key_b=KEY_B)
     assert out["operations"] >= 20 and out["calls"] == 3 * out["operations"]
     assert out["not_refused"] == [] and out["fleet_a_intact"]
+
+
+def test_artifacts_register_only_from_the_artifact_directory(artifact_dir, tmp_path) -> None:
+    from service_fixtures import tiny_artifact
+
+    url = f"sqlite:///{tmp_path / 'service.db'}"
+    outside = tiny_artifact(tmp_path / "elsewhere", seed=4)
+    inside = tiny_artifact(tmp_path / "retrained" / "ok", seed=4)
+    with TestClient(create_app(make_settings(url, artifact_dir, tmp_path))) as c:
+        r = c.post("/v1/admin/models", headers=ADMIN, json={"path": str(outside)})
+        assert r.status_code == 422 and "outside the artifact directory" in r.json()["detail"]
+        sneaky = str(tmp_path / "retrained" / ".." / "elsewhere")
+        assert c.post("/v1/admin/models", headers=ADMIN, json={"path": sneaky}).status_code == 422
+        assert c.post("/v1/admin/models", headers=ADMIN, json={"path": str(inside)}).is_success
+    s = make_settings(url, artifact_dir, tmp_path, allow_any_artifact_path=True)
+    with TestClient(create_app(s)) as c:
+        assert c.post("/v1/admin/models", headers=ADMIN, json={"path": str(outside)}).is_success
