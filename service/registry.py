@@ -11,7 +11,7 @@ from pathlib import Path
 import torch
 
 from metafollower.adapt import AdaptConfig, Params
-from metafollower.artifact import Artifact, load_artifact
+from metafollower.artifact import Artifact, ArtifactError, load_artifact
 from metafollower.inference import Weights
 from metafollower.model import CarFollower
 from metafollower.style import StyleProfile
@@ -46,7 +46,15 @@ class ActiveModel:
 
     @classmethod
     def load(cls, path: str | Path) -> ActiveModel:
-        artifact = load_artifact(path)  # raises ArtifactError when anything is off
+        try:
+            artifact = load_artifact(path)  # raises ArtifactError when anything is off...
+        except ArtifactError:
+            raise
+        except Exception as e:  # ...nearly: a weights file that is not safetensors at all
+            first = (str(e).splitlines() or [""])[0]
+            raise ArtifactError(
+                f"{path}: not a loadable artifact ({type(e).__name__}: {first})"
+            ) from None
         meta_init = {n: p.detach().clone() for n, p in artifact.model.named_parameters()}
         return cls(artifact, meta_init)
 

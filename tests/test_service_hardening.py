@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -19,6 +20,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from service_fixtures import ADMIN, A, driver_events, event_json, history_json, make_settings
 
+from bench.reliability.artifacts import FAULTS
 from metafollower.idm import IDM_BOUNDS
 from metafollower.simulate import MAX_ACCEL, MAX_DECEL
 from service.config import Settings, SettingsError
@@ -422,3 +424,38 @@ def test_artifacts_register_only_from_the_artifact_directory(artifact_dir, tmp_p
     s = make_settings(url, artifact_dir, tmp_path, allow_any_artifact_path=True)
     with TestClient(create_app(s)) as c:
         assert c.post("/v1/admin/models", headers=ADMIN, json={"path": str(outside)}).is_success
+
+
+@pytest.mark.parametrize("fault", sorted(FAULTS))
+def test_every_artifact_fault_is_refused_at_activation_and_start_up(
+    fault: str, artifact_dir: Path, tmp_path: Path
+) -> None:
+    from service_fixtures import tiny_artifact
+
+    from bench.reliability.artifacts import broken_copy
+
+    url = f"sqlite:///{tmp_path / 'service.db'}"
+    good = tiny_artifact(tmp_path / "retrained" / "good", seed=9)
+    with TestClient(create_app(make_settings(url, artifact_dir, tmp_path))) as c:
+        active = c.get("/readyz").json()["model_version"]
+        version = c.post("/v1/admin/models", headers=ADMIN, json={"path": str(good)}).json()[
+            "version"
+        ]
+        shutil.rmtree(good)
+        broken_copy(artifact_dir, fault, good)  # the registered path now holds a broken one
+        r = c.post(f"/v1/admin/models/{version}/activate", headers=ADMIN)
+        assert r.status_code in (404, 409) and r.headers["content-type"] == PROBLEM, r.text
+        assert c.get("/readyz").json()["model_version"] == active
+        h = history_json(driver_events(1)[0])
+        assert c.post("/v1/drivers/x/predict", headers=A, json=h).json()["model_version"] == active
+        fresh = tmp_path / "retrained" / "fresh"
+        broken_copy(artifact_dir, fault, fresh)
+        r = c.post("/v1/admin/models", headers=ADMIN, json={"path": str(fresh)})
+        assert r.status_code in (409, 422) and r.headers["content-type"] == PROBLEM, r.text
+    start_url = f"sqlite:///{tmp_path / 'fresh.db'}"
+    with TestClient(create_app(make_settings(start_url, fresh, tmp_path))) as c:
+        ready = c.get("/readyz")
+        assert ready.status_code == 503 and "configured artifact refused" in ready.json()["detail"]
+        h = history_json(driver_events(1)[0])
+        r = c.post("/v1/drivers/x/predict", headers=A, json=h)
+        assert r.status_code == 503 and r.headers["content-type"] == PROBLEM
