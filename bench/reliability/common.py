@@ -43,19 +43,24 @@ def history_json(ev: Event, n: int = 10) -> dict[str, Any]:
 
 
 def physical(answer: dict[str, Any]) -> bool:
-    """A predict answer (or each of a batch's) within the simulator's limits."""
+    """A predict, batch or rollout answer within the simulator's limits and the IDM bounds."""
     from metafollower.idm import IDM_BOUNDS
 
+    if "follower_accel" in answer:  # a rollout: series
+        accel = np.asarray(answer["follower_accel"], dtype=float)
+        params = answer.get("idm_params") or {}
+        ok = bool(np.all((accel >= -MAX_DECEL) & (accel <= MAX_ACCEL)))
+        for name, (lo, hi) in IDM_BOUNDS.items():
+            values = np.asarray(params.get(name, []), dtype=float)
+            ok = ok and bool(np.all((values >= lo) & (values <= hi)))
+        return ok
     for p in answer.get("predictions", [answer]):
         if not -MAX_DECEL <= p["acceleration"] <= MAX_ACCEL:
             return False
         for name, (lo, hi) in IDM_BOUNDS.items():
             if p.get("idm_params") and not lo <= p["idm_params"][name] <= hi:
                 return False
-    accel = answer.get("follower_accel")
-    return accel is None or bool(
-        np.all((np.array(accel) >= -MAX_DECEL) & (np.array(accel) <= MAX_ACCEL))
-    )
+    return True
 
 
 def sqlite_checks(path: Path) -> dict[str, Any]:
