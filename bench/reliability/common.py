@@ -95,6 +95,7 @@ def stored_event_ids(path: Path) -> set[tuple[str, str]]:
         return {
             (d, e)
             for d, e in conn.execute(
-                "SELECT d.external_id, e.event_id FROM events e JOIN drivers d ON d.id = e.driver_pk"
+                "SELECT d.external_id, e.event_id FROM events e "
+                "JOIN drivers d ON d.id = e.driver_pk"
             )
         }

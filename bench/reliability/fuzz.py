@@ -21,6 +21,7 @@ import requests
 import schemathesis
 from hypothesis import HealthCheck, Phase
 from schemathesis import GenerationMode
+from schemathesis.core.result import Err
 
 from bench.reliability.common import cautious_events, event_json, physical
 from bench.reliability.server import ADMIN_KEY, KEY_A
@@ -64,76 +65,85 @@ def steer(body: Any) -> Any:
     return out
 
 
-def run(url: str, *, db: Path | None, examples: int, seed: int = 0) -> dict[str, Any]:
-    seed_known_driver(url)
-    schema = schemathesis.openapi.from_url(f"{url}/openapi.json")
-    session = requests.Session()
-    rng = random.Random(seed)
-    statuses: Counter[str] = Counter()
-    per_op: dict[str, Counter[str]] = {}
-    failures: list[dict[str, Any]] = []
-    accepted: dict[str, int] = {KNOWN: 4}  # events acknowledged per driver, in order
-    calls = 0
+class Fuzzer:
+    def __init__(self, url: str, seed: int):
+        self.url = url
+        self.session = requests.Session()
+        self.rng = random.Random(seed)
+        self.statuses: Counter[str] = Counter()
+        self.per_op: dict[str, Counter[str]] = {}
+        self.failures: list[dict[str, Any]] = []
+        self.accepted: dict[str, int] = {KNOWN: 4}  # events acknowledged per driver
+        self.calls = 0
 
-    for result in schema.get_all_operations():
-        op = result.ok()
+    def one(self, case: Any, op: Any, mode: GenerationMode) -> None:
         label = f"{op.method.upper()} {op.path}"
-        counts = per_op.setdefault(label, Counter())
+        counts = self.per_op.setdefault(label, Counter())
         admin = (
             op.path.startswith("/v1/admin/") and (op.method.upper(), op.path) not in NOT_AS_ADMIN
         )
-        headers = {"X-API-Key": ADMIN_KEY if admin else KEY_A}
+        key = ADMIN_KEY if admin else KEY_A
+        if "driver_id" in (case.path_parameters or {}) and self.rng.random() < 0.5:
+            case.path_parameters["driver_id"] = KNOWN
+        if mode == GenerationMode.POSITIVE and self.rng.random() < 0.5:
+            case.body = steer(case.body)
+        sent = {k: v for k, v in (case.headers or {}).items() if k.lower() != "x-api-key"}
+        sent["X-API-Key"] = key
+        try:
+            r = case.call(base_url=self.url, session=self.session, headers=sent, timeout=60)
+        except requests.RequestException as e:
+            self.failures.append({"op": label, "error": f"{type(e).__name__}: {e}"[:300]})
+            return
+        self.calls += 1
+        code = str(r.status_code)
+        self.statuses[code[0] + "xx"] += 1
+        counts[code] += 1
+        ctype = r.headers.get("content-type") or [""]
+        problem = (ctype[0] if isinstance(ctype, list) else ctype).startswith(PROBLEM)
+        served = op.path.endswith(("/predict", "/batch", "/rollout"))
+        if r.status_code >= 500:
+            self.failures.append({"op": label, "status": code, "body": r.text[:300]})
+        elif r.status_code >= 400 and not problem:
+            self.failures.append({"op": label, "status": code, "why": "not problem+json"})
+        elif r.status_code == 200 and served and not physical(r.json()):
+            self.failures.append({"op": label, "why": "outside physical limits"})
+        driver = str((case.path_parameters or {}).get("driver_id"))
+        if op.method.upper() == "POST" and op.path.endswith("/events") and code == "201":
+            self.accepted[driver] = self.accepted.get(driver, 0) + r.json()["accepted"]
+        if op.method.upper() == "DELETE" and code == "204":
+            self.accepted.pop(driver, None)
+
+    def operation(self, op: Any, mode: GenerationMode, examples: int, seed: int) -> None:
+        @hypothesis.settings(
+            max_examples=examples,
+            database=None,
+            deadline=None,
+            phases=[Phase.generate],
+            suppress_health_check=list(HealthCheck),
+            print_blob=False,
+        )
+        @hypothesis.seed(seed)
+        @hypothesis.given(case=op.as_strategy(generation_mode=mode))
+        def fuzz(case: Any) -> None:
+            self.one(case, op, mode)
+
+        try:
+            fuzz()
+        except hypothesis.errors.Unsatisfiable:  # e.g. no invalid input for GET /healthz
+            label = f"{op.method.upper()} {op.path}"
+            self.per_op.setdefault(label, Counter())[f"no {mode.value} input"] += 1
+
+
+def run(url: str, *, db: Path | None, examples: int, seed: int = 0) -> dict[str, Any]:
+    seed_known_driver(url)
+    schema = schemathesis.openapi.from_url(f"{url}/openapi.json")
+    f = Fuzzer(url, seed)
+    for result in schema.get_all_operations():
+        if isinstance(result, Err):  # an operation schemathesis cannot read: reported
+            f.failures.append({"op": "?", "why": f"unreadable operation: {result.err()}"})
+            continue
         for mode in (GenerationMode.POSITIVE, GenerationMode.NEGATIVE):
-
-            @hypothesis.settings(
-                max_examples=examples,
-                database=None,
-                deadline=None,
-                phases=[Phase.generate],
-                suppress_health_check=list(HealthCheck),
-                print_blob=False,
-            )
-            @hypothesis.seed(seed)
-            @hypothesis.given(case=op.as_strategy(generation_mode=mode))
-            def fuzz(case: Any) -> None:
-                nonlocal calls
-                if "driver_id" in (case.path_parameters or {}) and rng.random() < 0.5:
-                    case.path_parameters["driver_id"] = KNOWN
-                if mode == GenerationMode.POSITIVE and rng.random() < 0.5:
-                    case.body = steer(case.body)
-                sent = {**(case.headers or {}), **headers}
-                if "x-api-key" in {k.lower() for k in (case.headers or {})}:
-                    sent = {k: v for k, v in sent.items() if k.lower() != "x-api-key"}
-                    sent["X-API-Key"] = headers["X-API-Key"]
-                try:
-                    r = case.call(base_url=url, session=session, headers=sent, timeout=60)
-                except requests.RequestException as e:
-                    failures.append({"op": label, "error": f"{type(e).__name__}: {e}"[:300]})
-                    return
-                calls += 1
-                code = str(r.status_code)
-                statuses[code[0] + "xx"] += 1
-                counts[code] += 1
-                ctype = r.headers.get("content-type") or [""]
-                problem = (ctype[0] if isinstance(ctype, list) else ctype).startswith(PROBLEM)
-                if r.status_code >= 500:
-                    failures.append({"op": label, "status": code, "body": r.text[:300]})
-                elif r.status_code >= 400 and not problem:
-                    failures.append({"op": label, "status": code, "why": "not problem+json"})
-                elif r.status_code == 200 and op.path.endswith(("/predict", "/batch", "/rollout")):
-                    if not physical(r.json()):
-                        failures.append({"op": label, "why": "outside physical limits"})
-                driver = (case.path_parameters or {}).get("driver_id")
-                if op.method.upper() == "POST" and op.path.endswith("/events") and code == "201":
-                    accepted[driver] = accepted.get(driver, 0) + r.json()["accepted"]
-                if op.method.upper() == "DELETE" and code == "204":
-                    accepted.pop(driver, None)
-
-            try:
-                fuzz()
-            except hypothesis.errors.Unsatisfiable:  # e.g. no invalid input for GET /healthz
-                counts[f"no {mode.value} input"] += 1
-
+            f.operation(result.ok(), mode, examples, seed)
     stored = None
     if db is not None:
         with sqlite3.connect(db) as conn:
@@ -146,17 +156,17 @@ def run(url: str, *, db: Path | None, examples: int, seed: int = 0) -> dict[str,
                 )
                 if n
             }
-    expected = {d: n for d, n in accepted.items() if n}
+    expected = {d: n for d, n in f.accepted.items() if n}
     return {
-        "operations": len(per_op),
+        "operations": len(f.per_op),
         "examples_per_operation_and_mode": examples,
         "seed": seed,
-        "calls": calls,
-        "by_class": dict(statuses),
-        "server_errors": statuses.get("5xx", 0),
-        "failures": failures[:50],
-        "failure_count": len(failures),
+        "calls": f.calls,
+        "by_class": dict(f.statuses),
+        "server_errors": f.statuses.get("5xx", 0),
+        "failures": f.failures[:50],
+        "failure_count": len(f.failures),
         "stored_matches_acknowledged": stored == expected if stored is not None else None,
         "events_stored": sum(stored.values()) if stored else 0,
-        "per_operation": {k: dict(v) for k, v in sorted(per_op.items())},
+        "per_operation": {k: dict(v) for k, v in sorted(f.per_op.items())},
     }

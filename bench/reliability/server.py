@@ -3,6 +3,7 @@ stoppable cleanly or by SIGKILL of its whole process group (workers and trainer 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -72,10 +73,8 @@ class Server:
         """SIGKILL to the whole process group: no shutdown code runs."""
         if self.proc is None:
             return
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(self.proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
         self.proc.wait(timeout=30)
         self.proc = None
 
