@@ -41,6 +41,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         "--drivers", type=int, help="test drivers in the personalisation benchmark (all)"
     )
     p.add_argument("--seed", type=int, default=0)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if "reliability" in argv:  # its own harness and report (reports/reliability.*)
+        from bench.reliability.cli import main as reliability
+
+        rest = [a for a in argv if a not in ("--only", "reliability")]
+        return reliability(rest)
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     work = Path(args.work)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -10,7 +11,7 @@ from fastapi import FastAPI
 from fastapi_offline import FastAPIOffline
 
 from metafollower import __version__
-from service import logs, openapi, problems
+from service import logs, metrics, openapi, problems
 from service.api import admin, drivers, health, jobs, models, serving, style
 from service.config import Settings, get_settings
 from service.middleware import BodyLimit, RequestMetrics
@@ -26,9 +27,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.mf = build_state(settings)
+        lag = asyncio.create_task(metrics.watch_event_loop())
         try:
             yield
         finally:
+            lag.cancel()
             if app.state.mf.watcher is not None:
                 app.state.mf.watcher.stop()
             app.state.mf.jobs.shutdown(wait=False)

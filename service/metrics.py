@@ -21,3 +21,19 @@ ADAPT_SECONDS = Histogram(
 ADAPTATIONS = Counter("metafollower_adaptations_total", "Adaptations run", ["activated"])
 ADAPT_FAILURES = Counter("metafollower_adaptation_failures_total", "Adaptations that failed")
 CACHE_SIZE = Gauge("metafollower_weight_cache_drivers", "Drivers whose adapted weights are cached")
+LOOP_LAG = Histogram(
+    "metafollower_event_loop_lag_seconds",
+    "How late a 100 ms timer on the event loop fires: time the loop was blocked",
+    buckets=(0.001, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1, 2.5, 5),
+)
+
+
+async def watch_event_loop(every_s: float = 0.1) -> None:
+    """Observe LOOP_LAG forever (a task of the app's lifespan)."""
+    import asyncio
+
+    loop = asyncio.get_running_loop()
+    while True:
+        t0 = loop.time()
+        await asyncio.sleep(every_s)
+        LOOP_LAG.observe(max(0.0, loop.time() - t0 - every_s))

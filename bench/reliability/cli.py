@@ -1,0 +1,50 @@
+"""`python -m bench.reliability [--quick] [--only SECTION ...]`: run, write PREFIX.json/.md."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from bench.common import ROOT
+from bench.reliability.harness import run
+from bench.reliability.report import markdown
+from trainer.report import machine
+
+SECTIONS = ("fuzz", "security", "artifacts", "crash", "consistency", "load", "bodies")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bench.reliability", description=__doc__)
+    p.add_argument("--out", default=str(ROOT / "reports" / "reliability"), help="PREFIX")
+    p.add_argument("--work", default=str(ROOT / "runs" / "reliability"), help="scratch directory")
+    p.add_argument("--quick", action="store_true", help="a smoke run: few examples, one kill")
+    p.add_argument("--only", nargs="+", choices=SECTIONS)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    work = Path(args.work) / time.strftime("%Y%m%d-%H%M%S")
+    started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    t0 = time.perf_counter()
+    result = {
+        "command": " ".join(
+            [
+                "python -m bench.reliability",
+                shlex.join(sys.argv[1:] if argv is None else list(argv)),
+            ]
+        ).strip(),
+        "machine": machine(),
+        "started": started,
+        "quick": args.quick,
+        **run(work, quick=args.quick, seed=args.seed, only=args.only),
+    }
+    result["seconds"] = round(time.perf_counter() - t0, 1)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(result, indent=2, default=str))
+    out.with_suffix(".md").write_text(markdown(result))
+    print(markdown(result))
+    return 0

@@ -1,0 +1,201 @@
+"""reports/reliability.md from the harness's result."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def _yes(ok: bool | None) -> str:
+    return "yes" if ok else ("—" if ok is None else "**NO**")
+
+
+def _lag(run: dict[str, Any]) -> str:
+    lag = run.get("event_loop_lag") or {}
+    if not lag.get("ticks"):
+        return "—"
+    return " / ".join(
+        f"{100 * lag[k]:.1f} %" for k in ("late_over_10ms", "late_over_50ms", "late_over_250ms")
+    )
+
+
+def markdown(r: dict[str, Any]) -> str:
+    lines = [
+        "# Reliability and security",
+        "",
+        f"`{r['command']}` · started {r['started']} · {r.get('seconds', '?')} s · "
+        f"{'quick (smoke) run' if r.get('quick') else 'full run'}",
+        "",
+        f"Machine: {r['machine']}",
+        "",
+        "Every figure below was measured by this run, on servers started in child processes as",
+        "a user starts them (uvicorn), on this machine (2 cores, shared with other work).",
+        "",
+    ]
+    if "fuzz" in r:
+        f = r["fuzz"]
+        lines += [
+            "## Fuzzing (schemathesis, the service's own OpenAPI document)",
+            "",
+            "| operations | examples per operation and mode | seed | calls | 2xx | 4xx "
+            "| 5xx (client) | 5xx (server metrics) | other failures | stored = acknowledged |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+            f"| {f['operations']} | {f['examples_per_operation_and_mode']} (valid and invalid) "
+            f"| {f['seed']} | {f['calls']} | {f['by_class'].get('2xx', 0)} "
+            f"| {f['by_class'].get('4xx', 0)} | {f['server_errors']} "
+            f"| {f['server_5xx_by_metrics']} | {f['failure_count']} "
+            f"| {_yes(f['stored_matches_acknowledged'])} |",
+            "",
+            "Other failures: a rejection that is not `application/problem+json`, or an accepted",
+            "prediction/rollout outside the simulator's limits (−9…5 m/s², IDM bounds).",
+            "",
+        ]
+    if "security" in r:
+        s = r["security"]
+        m = s["matrix"]
+        rl = s["rate_limit"]
+        su = s["startup_error"]
+        lines += [
+            "## Security",
+            "",
+            f"- Matrix: {m['operations']} operations × (no key, a wrong key, fleet B's key; admin "
+            f"routes with a fleet key): {m['refused']} of {m['calls']} calls refused; "
+            f"fleet A's driver intact afterwards: {_yes(m['fleet_a_intact'])}.",
+            f"- Rotation (two keys of fleet A at once): old key {s['rotation']['old_key']}, "
+            f"new key {s['rotation']['new_key']}.",
+            f"- Rate limit {rl['limit']} per key: {rl['ok_before_429']} answered before the "
+            f"first 429; then {rl['status']} problem+json {_yes(rl['problem_json'])}, "
+            f"Retry-After {rl['retry_after']} s; another key meanwhile {rl['other_key_status']}.",
+            f"- Start-up with a bad key list: exit {su['exit_code']}, names the variable "
+            f"{_yes(su['names_the_variable'])}, key printed: {_yes(su['key_printed'])}.",
+            "",
+        ]
+    if "logs" in r:
+        lg = r["logs"]
+        lines += [
+            f"Logs of every server of this run: {lg['files']} files, {lg['lines']} lines; "
+            f"lines with a key: **{lg['lines_with_a_key']}**, with an upload's payload: "
+            f"**{lg['lines_with_payload']}**.",
+            "",
+        ]
+    if "artifacts" in r:
+        a = r["artifacts"]
+        lines += [
+            "## Artifact faults",
+            "",
+            "| fault | start-up: /readyz, predict | reason | activation | registration "
+            "| old model serves on |",
+            "|---|---|---|---|---|---|",
+        ]
+        for fault, st in a["startup"].items():
+            act = a["activation"].get(fault, {})
+            lines.append(
+                f"| {fault} | {st['readyz']}, {st['predict']} | {st['reason'][:70]} "
+                f"| {act.get('activate', '—')} | {act.get('register', '—')} "
+                f"| {_yes(act.get('still_serving'))} |"
+            )
+        lines += ["", f"Every fault refused: {_yes(a['all_refused'])}.", ""]
+    if "crash" in r:
+        lines += [
+            "## Crash safety (SIGKILL of the server's process group, restart, check)",
+            "",
+            "| case | kills | acknowledged writes lost | integrity + FK + no half-written row "
+            "+ no job left running | median restart |",
+            "|---|---|---|---|---|",
+        ]
+        for c in r["crash"].values():
+            lines.append(
+                f"| {c['case']} | {c['kills']} | **{c['lost']}** | {_yes(c['all_checks_ok'])} "
+                f"| {c['restart_s_median']:.1f} s |"
+            )
+        up = r["crash"].get("uploads", {})
+        ad = r["crash"].get("adaptations", {})
+        lines += [
+            "",
+            f"Uploads: {up.get('acked', '?')} acknowledged events over all kills. Adaptations: "
+            f"jobs marked interrupted at restart {ad.get('jobs_marked_interrupted', '?')}; "
+            f"'lost' there counts drivers no longer served the delta they had. Artifact switch: "
+            f"'lost' counts restarts where the served model was not the database's single "
+            f"active one, or neither the last acknowledged switch nor the one in flight. "
+            f"Retraining: the job must be marked interrupted (or have finished), nothing "
+            f"half-trained registered.",
+            "",
+        ]
+    if "consistency" in r:
+        lines += [
+            "## Cross-worker consistency",
+            "",
+            "Cycles of adapt (activated), delete, re-create, each followed by a prediction on a",
+            "new connection to every instance (any worker may take it).",
+            "",
+            "| setup, mode | checks | stale answers | predict p50 / p99 (one client, with delta) |",
+            "|---|---|---|---|",
+        ]
+        for name, c in r["consistency"].items():
+            cost = c["cost"]
+            lines.append(
+                f"| {name} | {c['checks']} | **{c['stale']}** "
+                f"| {cost['p50_ms']:.2f} / {cost['p99_ms']:.2f} ms |"
+            )
+        lines += [
+            "",
+            "`strict` (the default) reads the driver's active delta id on every request; `ttl` is",
+            "the former behaviour (cache trusted for 30 s), shown for comparison.",
+            "",
+        ]
+    if "load" in r:
+        lines += ["## Load", ""]
+        for setup, runs in r["load"].items():
+            if isinstance(runs, str):
+                lines += [f"- {setup}: {runs}", ""]
+                continue
+            if "by_operation" in runs:
+                runs = {"mixed": runs}
+            lines += [
+                f"### {setup.replace('_', ' ')}",
+                "",
+                "| run | clients | s | req/s | operation | n | p50 ms | p99 ms | 5xx | "
+                "transport errors | acked uploads lost | loop ticks late > 10 / 50 / 250 ms |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|",
+            ]
+            for name, run in runs.items():
+                if not isinstance(run, dict):
+                    continue
+                for op, st in run["by_operation"].items():
+                    lines.append(
+                        f"| {name} | {run['clients']} | {run['seconds']} | {run['requests_per_s']} "
+                        f"| {op} | {st['n']} | {st.get('p50_ms', '—')} | {st.get('p99_ms', '—')} "
+                        f"| {run['server_errors']} | {run['transport_errors']} "
+                        f"| {run['acked_uploads_lost']} of {run['acked_uploads']} | {_lag(run)} |"
+                    )
+            if "database_locked_lines" in runs:
+                lines.append("")
+                lines.append(f"'database is locked' in the log: {runs['database_locked_lines']}.")
+            lines.append("")
+    if "bodies" in r:
+        b = r["bodies"]
+        lines += [
+            "## Large bodies",
+            "",
+            "| setup | body MB | status | answered in | /healthz worst meanwhile "
+            "| RSS before → peak |",
+            "|---|---|---|---|---|---|",
+        ]
+        for name in ("cap_raised_to_64MiB", "default_cap_15MB"):
+            x = b.get(name)
+            if x:
+                lines.append(
+                    f"| {name.replace('_', ' ')} | {x['body_mb']} | {x['status']} "
+                    f"| {x['answer_s']} s | {x['healthz_max_ms']} ms "
+                    f"| {x['rss_before_mb']} → {x['rss_peak_mb']} MiB |"
+                )
+        o = b.get("default_cap_oversized")
+        if o:
+            lines += [
+                "",
+                f"Over the default cap ({o['limit_bytes']} bytes): by Content-Length "
+                f"{o['content_length_status']}, chunked {o['chunked_status']} (problem+json "
+                f"{_yes(o['chunked_problem_json'])}) in {o['chunked_answer_s']} s.",
+            ]
+        lines.append("")
+    lines += [f"Section times (s): {r.get('section_seconds')}", ""]
+    return "\n".join(lines)

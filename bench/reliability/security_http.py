@@ -1,0 +1,89 @@
+"""Security over a real server: the matrix, key rotation, the rate limit, and no key or event
+payload in any log line (the start-up error of a bad key list included)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+from bench.reliability.security import matrix
+from bench.reliability.server import ADMIN_KEY, KEY_A, KEY_A2, KEY_B, Server, base_env
+from service.devserver import ROOT
+
+SECRETS = (KEY_A, KEY_A2, KEY_B, ADMIN_KEY)
+PAYLOAD_MARKERS = ("12.3456", "10.5432")  # values the harness's uploads carry
+
+
+def run(work: Path, *, seed: int) -> dict[str, Any]:
+    db = work / "security.db"
+    out: dict[str, Any] = {}
+    server = Server(base_env(f"sqlite:///{db}", work), work / "security.log")
+    with server as s, httpx.Client(base_url=s.url, timeout=120) as c:
+        m = matrix(c, key_a=KEY_A, key_b=KEY_B)
+        out["matrix"] = {k: v for k, v in m.items() if k != "cells"}
+        a, a2 = {"X-API-Key": KEY_A}, {"X-API-Key": KEY_A2}
+        c.put("/v1/drivers/rotated", headers=a).raise_for_status()
+        out["rotation"] = {
+            "old_key": c.get("/v1/drivers/rotated", headers=a).status_code,
+            "new_key": c.get("/v1/drivers/rotated", headers=a2).status_code,
+        }
+    limited = Server(
+        base_env(f"sqlite:///{db}", work, METAFOLLOWER_RATE_LIMIT="20/minute"),
+        work / "security-ratelimit.log",
+    )
+    with limited as s, httpx.Client(base_url=s.url, timeout=60) as c:
+        codes = [c.get("/v1/models", headers={"X-API-Key": KEY_A}).status_code for _ in range(25)]
+        last = c.get("/v1/models", headers={"X-API-Key": KEY_A})
+        other = c.get("/v1/models", headers={"X-API-Key": KEY_B}).status_code
+        out["rate_limit"] = {
+            "limit": "20/minute",
+            "ok_before_429": codes.index(429) if 429 in codes else None,
+            "status": last.status_code,
+            "problem_json": last.headers.get("content-type", "").startswith(
+                "application/problem+json"
+            ),
+            "retry_after": last.headers.get("retry-after"),
+            "other_key_status": other,
+        }
+    bad = f"fleetA:{KEY_A},fleetB:short"
+    proc = subprocess.run(
+        [sys.executable, "-c", "import service.main"],
+        env={
+            **os.environ,
+            "METAFOLLOWER_API_KEYS": bad,
+            "METAFOLLOWER_DATABASE_URL": f"sqlite:///{db}",
+        },
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    (work / "security-startup-error.log").write_text(proc.stdout + proc.stderr)
+    out["startup_error"] = {
+        "exit_code": proc.returncode,
+        "names_the_variable": "METAFOLLOWER_API_KEYS" in proc.stderr,
+        "key_printed": KEY_A in proc.stdout + proc.stderr,
+    }
+    return out
+
+
+def scan_logs(work: Path) -> dict[str, Any]:
+    """Every log line the harness's servers wrote: any key or upload payload in them?"""
+    lines = keys = payload = 0
+    files = sorted(work.glob("*.log"))
+    for f in files:
+        for line in f.read_text(errors="replace").splitlines():
+            lines += 1
+            keys += any(s in line for s in SECRETS)
+            payload += any(p in line for p in PAYLOAD_MARKERS)
+    return {
+        "files": len(files),
+        "lines": lines,
+        "lines_with_a_key": keys,
+        "lines_with_payload": payload,
+    }
