@@ -15,9 +15,8 @@ import structlog
 from metafollower.artifact import ArtifactError, read_manifest
 from metafollower.events import read_events, write_events
 from metafollower.inference import Weights
-from metafollower.personalize import personalize
 from service import metrics, store
-from service.personalize import pack_delta, weights_with_delta
+from service.personalize import weights_with_delta
 from service.problems import Problem, invalid
 from service.registry import ActiveModel, DriverWeights
 from service.state import AppState
@@ -75,17 +74,10 @@ def adapt_driver(
         driver_pk = driver.id
     if not events:
         raise Problem(409, f"driver {driver_id!r} has no stored events to adapt on")
-    current = weights_with_delta(model, previous.delta) if previous is not None else None
     try:
         with metrics.ADAPT_SECONDS.time():
-            outcome = personalize(
-                model.model,
-                model.meta_init,
-                events,
-                model.adapt_config,
-                inner_lrs=model.artifact.inner_lrs,
-                current=current,
-                steps=steps,
+            out = state.adapter.run(
+                model, events, previous.delta if previous is not None else None, steps
             )
     except ValueError as e:
         metrics.ADAPT_FAILURES.inc()
@@ -93,41 +85,14 @@ def adapt_driver(
     except Exception:
         metrics.ADAPT_FAILURES.inc()
         raise
-    data, digest = pack_delta(outcome.delta)
     with state.db.writing() as s:
-        s.add(
-            store.Adaptation(
-                driver_pk=driver_pk,
-                artifact_version=model.version,
-                delta=data,
-                delta_sha256=digest,
-                steps=outcome.steps,
-                events_used=outcome.events_used,
-                validation_events=outcome.validation_events,
-                support_loss_before=outcome.support_loss_before,
-                support_loss_after=outcome.support_loss_after,
-                validation_before=outcome.validation_before,
-                validation_after=outcome.validation_after,
-                activated=outcome.activated,
-                reason=outcome.reason,
-                duration_s=outcome.duration_s,
-            )
-        )
+        s.add(store.Adaptation(driver_pk=driver_pk, artifact_version=model.version, **out))
     state.registry.cache.invalidate((fleet_id, driver_id))
-    metrics.ADAPTATIONS.labels(activated=str(outcome.activated).lower()).inc()
+    metrics.ADAPTATIONS.labels(activated=str(out["activated"]).lower()).inc()
     return {
         "driver_id": driver_id,
         "model_version": model.version,
-        "steps": outcome.steps,
-        "events_used": outcome.events_used,
-        "validation_events": outcome.validation_events,
-        "support_loss_before": outcome.support_loss_before,
-        "support_loss_after": outcome.support_loss_after,
-        "validation_before": outcome.validation_before,
-        "validation_after": outcome.validation_after,
-        "activated": outcome.activated,
-        "reason": outcome.reason,
-        "duration_s": outcome.duration_s,
+        **{k: v for k, v in out.items() if k not in ("delta", "delta_sha256")},
     }
 
 

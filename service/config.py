@@ -54,6 +54,7 @@ class Settings(BaseSettings):
     cache_ttl_s: float = 30.0  # with "ttl": re-read the database after this long
     model_refresh_s: float = 10.0  # follow an activation made by another worker or instance
     job_workers: int = 1
+    adapt_processes: int = 1  # adaptations run in these worker processes (0: in-process)
     torch_threads: int = 1  # small tensors: one thread per request beats shared threads
     rate_limit: str = "6000/minute"  # per API key ("100/second;6000/minute"); "": none
     rate_limit_storage: str = "memory://"  # per process; "redis://host:6379" shared

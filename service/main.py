@@ -35,6 +35,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             if app.state.mf.watcher is not None:
                 app.state.mf.watcher.stop()
             app.state.mf.jobs.shutdown(wait=False)
+            app.state.mf.adapter.shutdown()
             app.state.mf.db.dispose()
 
     logs.configure(settings.log_level, settings.log_json)

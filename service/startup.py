@@ -10,6 +10,7 @@ import structlog
 from metafollower import kernel
 from metafollower.artifact import ArtifactError
 from service import store
+from service.adapt_pool import AdaptPool
 from service.config import Settings
 from service.db import Database, upgrade
 from service.jobs import JobRunner
@@ -45,7 +46,11 @@ def build_state(settings: Settings) -> AppState:
     jobs = JobRunner(db, settings.job_workers)
     if recovered := jobs.recover():
         log.warning("jobs interrupted by a restart marked failed", count=recovered)
-    state = AppState(settings=settings, db=db, registry=registry, keys=keys, jobs=jobs)
+    adapter = AdaptPool(settings.adapt_processes, settings.torch_threads)
+    adapter.warm_up()
+    state = AppState(
+        settings=settings, db=db, registry=registry, keys=keys, jobs=jobs, adapter=adapter
+    )
     if settings.model_refresh_s > 0:
         state.watcher = ModelWatcher(db, registry, settings.model_refresh_s)
         state.watcher.start()

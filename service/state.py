@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from service.adapt_pool import AdaptPool
 from service.config import Settings
 from service.db import Database
 from service.jobs import JobRunner
@@ -19,5 +20,6 @@ class AppState:
     registry: Registry
     keys: KeyRing
     jobs: JobRunner
+    adapter: AdaptPool = field(default_factory=lambda: AdaptPool(0))
     style_cache: StyleCache = field(default_factory=StyleCache)
     watcher: Any = None  # startup.ModelWatcher, when enabled

@@ -89,6 +89,9 @@ def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str]:
 
 
 def make_settings(db_url: str, artifact: Path, tmp_path: Path, **extra: Any) -> Settings:
+    # In-process apps adapt in the calling thread (a worker process per app would be spawned
+    # dozens of times); the real-server tests run the default worker process.
+    extra.setdefault("adapt_processes", 0)
     return Settings(
         database_url=db_url,
         artifact=artifact,

@@ -1,0 +1,124 @@
+"""Adaptations in worker processes.
+
+The inner loop is CPU-bound (Python and small torch ops). Run in the serving process's thread
+pool it held the GIL for most of each adaptation, and the event loop, which answers every
+prediction, waited: with 32 clients of which 1 in 8 adapted, 41 % of the event loop's 100 ms
+ticks came more than 250 ms late and a prediction's p50 went from 82 ms to 225 ms
+(reports/reliability.md, "where the time goes"). In a separate process an adaptation competes
+for a core, not for the serving process's GIL; `adapt_processes` bounds how many run at once.
+
+The worker loads the artifact from its path (verified again, cached per version) and returns
+plain data: the packed delta and the outcome's figures, no tensors across the process border.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import threading
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import Any
+
+from metafollower.events import Event
+from metafollower.personalize import personalize
+from service.personalize import pack_delta, weights_with_delta
+from service.registry import ActiveModel, configure_torch
+
+_MODELS: dict[str, ActiveModel] = {}  # in a worker: the artifact it adapts for
+
+
+def _init_worker(threads: int) -> None:
+    configure_torch(threads)
+
+
+def _ready() -> bool:
+    return True
+
+
+def adapt_plain(
+    model: ActiveModel, events: list[Event], previous: bytes | None, steps: int | None
+) -> dict[str, Any]:
+    """One adaptation, as plain data (the stored row's fields)."""
+    current = weights_with_delta(model, previous) if previous is not None else None
+    outcome = personalize(
+        model.model,
+        model.meta_init,
+        events,
+        model.adapt_config,
+        inner_lrs=model.artifact.inner_lrs,
+        current=current,
+        steps=steps,
+    )
+    data, digest = pack_delta(outcome.delta)
+    fields = (
+        "steps",
+        "events_used",
+        "validation_events",
+        "support_loss_before",
+        "support_loss_after",
+        "validation_before",
+        "validation_after",
+        "activated",
+        "reason",
+        "duration_s",
+    )
+    return {"delta": data, "delta_sha256": digest, **{f: getattr(outcome, f) for f in fields}}
+
+
+def _adapt_in_worker(
+    path: str, version: str, events: list[Event], previous: bytes | None, steps: int | None
+) -> dict[str, Any]:
+    model = _MODELS.get(version)
+    if model is None:
+        model = ActiveModel.load(path)
+        if model.version != version:
+            raise RuntimeError(f"{path} now holds {model.version}, not {version}")
+        _MODELS.clear()
+        _MODELS[version] = model
+    return adapt_plain(model, events, previous, steps)
+
+
+class AdaptPool:
+    """`processes` worker processes (spawned lazily; 0: adapt in the calling thread)."""
+
+    def __init__(self, processes: int, torch_threads: int = 1):
+        self.processes, self.torch_threads = processes, torch_threads
+        self._pool: ProcessPoolExecutor | None = None
+        self._lock = threading.Lock()
+
+    def _executor(self) -> ProcessPoolExecutor:
+        with self._lock:
+            if self._pool is None:
+                self._pool = ProcessPoolExecutor(
+                    self.processes,
+                    mp_context=multiprocessing.get_context("spawn"),  # the server has threads
+                    initializer=_init_worker,
+                    initargs=(self.torch_threads,),
+                )
+            return self._pool
+
+    def warm_up(self) -> None:
+        """Start the workers now, so the first adaptation does not wait for them."""
+        if self.processes > 0:
+            pool = self._executor()
+            for _ in range(self.processes):
+                pool.submit(_ready)
+
+    def run(
+        self, model: ActiveModel, events: list[Event], previous: bytes | None, steps: int | None
+    ) -> dict[str, Any]:
+        if self.processes <= 0:
+            return adapt_plain(model, events, previous, steps)
+        args = (str(model.artifact.path), model.version, events, previous, steps)
+        try:
+            return self._executor().submit(_adapt_in_worker, *args).result()
+        except BrokenProcessPool:  # a worker died (killed, out of memory): start afresh
+            with self._lock:
+                self._pool = None
+            raise RuntimeError("the adaptation worker process died; retry") from None
+
+    def shutdown(self) -> None:
+        with self._lock:
+            if self._pool is not None:
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = None
