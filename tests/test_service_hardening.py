@@ -479,3 +479,44 @@ def test_an_adaptation_in_a_worker_process_equals_one_in_process(artifact_dir, t
             assert p.json()["personalized"] is out[processes]["activated"]
     for key in ("support_loss_before", "support_loss_after", "validation_after", "activated"):
         assert out[0][key] == pytest.approx(out[1][key], rel=1e-6), key
+
+
+@settings(
+    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    st.integers(min_value=2, max_value=60).flatmap(
+        lambda n: st.lists(_speed, min_size=n, max_size=n)
+    ),
+    _spacing,
+    _speed,
+)
+def test_any_rollout_stays_within_the_physical_limits(
+    sqlite_client: TestClient, leader: list[float], spacing: float, speed: float
+) -> None:
+    body = {
+        "dt": 0.1,
+        "leader_speed": leader,
+        "initial_spacing": spacing,
+        "initial_follower_speed": speed,
+    }
+    r = sqlite_client.post("/v1/drivers/fuzz/rollout", headers=A, json=body)
+    assert r.status_code == 200, r.text
+    out = r.json()
+    assert all(-MAX_DECEL <= a <= MAX_ACCEL for a in out["follower_accel"])
+    assert all(s >= 0 for s in out["spacing"]) and all(v >= 0 for v in out["follower_speed"])
+    for name, (lo, hi) in IDM_BOUNDS.items():
+        assert all(lo <= x <= hi for x in out["idm_params"][name])
+
+
+@given(st.floats(min_value=0.0, max_value=1000.0, allow_nan=False))
+def test_a_spacing_is_accepted_exactly_when_it_is_positive_in_float32(value: float) -> None:
+    from service.schemas import History
+
+    body = {"dt": 0.1, "spacing": [value], "follower_speed": [1.0], "leader_speed": [1.0]}
+    try:
+        History.model_validate(body)
+        accepted = True
+    except ValueError:
+        accepted = False
+    assert accepted == bool(np.float32(value) > 0)
