@@ -520,3 +520,20 @@ def test_a_spacing_is_accepted_exactly_when_it_is_positive_in_float32(value: flo
     except ValueError:
         accepted = False
     assert accepted == bool(np.float32(value) > 0)
+
+
+def test_workers_starting_together_on_a_fresh_database_all_migrate(db_url: str) -> None:
+    """Several workers start at once on an empty database: one migrates, the others wait."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from sqlalchemy import create_engine, text
+
+    from service.db import upgrade
+
+    with ThreadPoolExecutor(4) as pool:
+        for f in [pool.submit(upgrade, db_url) for _ in range(4)]:
+            f.result()  # raises what a worker's start-up would have
+    engine = create_engine(db_url)
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT count(*) FROM alembic_version")).scalar() == 1
+    engine.dispose()

@@ -74,7 +74,8 @@ async def predict(
     """The driver's acceleration now, from its recent history (newest last).
 
     Runs on the event loop: one history costs about a millisecond (at most 150 steps), less
-    than handing it to a worker thread and back; a cache miss is one indexed query.
+    than handing it to a worker thread and back. Each call reads the driver's active delta id
+    (one index-only query, METAFOLLOWER_CONSISTENCY=strict); a changed id, one more query.
     """
     return _predict(state, fleet.id, driver_id, [body])[0]
 
