@@ -29,7 +29,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     work = Path(args.work) / time.strftime("%Y%m%d-%H%M%S")
     started = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     t0 = time.perf_counter()
-    result = {
+    head = {
         "command": " ".join(
             [
                 "python -m bench.reliability",
@@ -39,12 +39,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         "machine": machine(),
         "started": started,
         "quick": args.quick,
-        **run(work, quick=args.quick, seed=args.seed, only=args.only),
     }
-    result["seconds"] = round(time.perf_counter() - t0, 1)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
+    work.mkdir(parents=True, exist_ok=True)
+    partial = work / "partial.json"
+
+    def checkpoint(sections: dict) -> None:  # what is done so far survives a later failure
+        partial.write_text(json.dumps({**head, **sections}, indent=2, default=str))
+
+    result = {
+        **head,
+        **run(work, quick=args.quick, seed=args.seed, only=args.only, checkpoint=checkpoint),
+    }
+    result["seconds"] = round(time.perf_counter() - t0, 1)
     out.with_suffix(".json").write_text(json.dumps(result, indent=2, default=str))
     out.with_suffix(".md").write_text(markdown(result))
     print(markdown(result))
-    return 0
+    failed = any(isinstance(v, dict) and "error" in v for v in result.values())
+    return 1 if failed else 0

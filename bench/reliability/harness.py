@@ -5,8 +5,9 @@ from __future__ import annotations
 import contextlib
 import shutil
 import time
+import traceback
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -262,7 +263,14 @@ def section_bodies(work: Path, *, big_mb: float) -> dict[str, Any]:
     return out
 
 
-def run(work: Path, *, quick: bool, seed: int = 0, only: list[str] | None = None) -> dict[str, Any]:
+def run(
+    work: Path,
+    *,
+    quick: bool,
+    seed: int = 0,
+    only: list[str] | None = None,
+    checkpoint: Callable[[dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
     work.mkdir(parents=True, exist_ok=True)
     plan = {
         "fuzz": lambda: section_fuzz(work, examples=5 if quick else 30, seed=seed),
@@ -296,8 +304,14 @@ def run(work: Path, *, quick: bool, seed: int = 0, only: list[str] | None = None
             continue
         t0 = time.perf_counter()
         print(f"[reliability] {name} …", flush=True)
-        result[name] = fn()
+        try:
+            result[name] = fn()
+        except Exception as e:  # a section that breaks is reported, the others still run
+            traceback.print_exc()
+            result[name] = {"error": f"{type(e).__name__}: {e}"[:500]}
         timings[name] = round(time.perf_counter() - t0, 1)
+        if checkpoint is not None:
+            checkpoint({**result, "section_seconds": timings})
     result["logs"] = security_http.scan_logs(work)
     result["section_seconds"] = timings
     return result

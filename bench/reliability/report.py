@@ -31,7 +31,10 @@ def markdown(r: dict[str, Any]) -> str:
         "a user starts them (uvicorn), on this machine (2 cores, shared with other work).",
         "",
     ]
-    if "fuzz" in r:
+    broken = [k for k, v in r.items() if isinstance(v, dict) and "error" in v]
+    for k in broken:
+        lines += [f"**Section {k} failed:** {r[k]['error']}", ""]
+    if "fuzz" in r and "error" not in r["fuzz"]:
         f = r["fuzz"]
         lines += [
             "## Fuzzing (schemathesis, the service's own OpenAPI document)",
@@ -49,7 +52,7 @@ def markdown(r: dict[str, Any]) -> str:
             "prediction/rollout outside the simulator's limits (−9…5 m/s², IDM bounds).",
             "",
         ]
-    if "security" in r:
+    if "security" in r and "error" not in r["security"]:
         s = r["security"]
         m = s["matrix"]
         rl = s["rate_limit"]
@@ -66,7 +69,8 @@ def markdown(r: dict[str, Any]) -> str:
             f"first 429; then {rl['status']} problem+json {_yes(rl['problem_json'])}, "
             f"Retry-After {rl['retry_after']} s; another key meanwhile {rl['other_key_status']}.",
             f"- Start-up with a bad key list: exit {su['exit_code']}, names the variable "
-            f"{_yes(su['names_the_variable'])}, key printed: {_yes(su['key_printed'])}.",
+            f"{_yes(su['names_the_variable'])}, key printed: "
+            f"{'**yes**' if su['key_printed'] else 'no'}.",
             "",
         ]
     if "logs" in r:
@@ -77,7 +81,7 @@ def markdown(r: dict[str, Any]) -> str:
             f"**{lg['lines_with_payload']}**.",
             "",
         ]
-    if "artifacts" in r:
+    if "artifacts" in r and "error" not in r["artifacts"]:
         a = r["artifacts"]
         lines += [
             "## Artifact faults",
@@ -94,7 +98,7 @@ def markdown(r: dict[str, Any]) -> str:
                 f"| {_yes(act.get('still_serving'))} |"
             )
         lines += ["", f"Every fault refused: {_yes(a['all_refused'])}.", ""]
-    if "crash" in r:
+    if "crash" in r and "error" not in r["crash"]:
         lines += [
             "## Crash safety (SIGKILL of the server's process group, restart, check)",
             "",
@@ -120,7 +124,7 @@ def markdown(r: dict[str, Any]) -> str:
             f"half-trained registered.",
             "",
         ]
-    if "consistency" in r:
+    if "consistency" in r and "error" not in r["consistency"]:
         lines += [
             "## Cross-worker consistency",
             "",
@@ -142,7 +146,7 @@ def markdown(r: dict[str, Any]) -> str:
             "the former behaviour (cache trusted for 30 s), shown for comparison.",
             "",
         ]
-    if "load" in r:
+    if "load" in r and "error" not in r["load"]:
         lines += ["## Load", ""]
         for setup, runs in r["load"].items():
             if isinstance(runs, str):
@@ -171,7 +175,7 @@ def markdown(r: dict[str, Any]) -> str:
                 lines.append("")
                 lines.append(f"'database is locked' in the log: {runs['database_locked_lines']}.")
             lines.append("")
-    if "bodies" in r:
+    if "bodies" in r and "error" not in r["bodies"]:
         b = r["bodies"]
         lines += [
             "## Large bodies",
