@@ -101,7 +101,11 @@ def register_model(state: AppState, *, path: str) -> dict[str, Any]:
     inside METAFOLLOWER_ARTIFACT_DIR, unless METAFOLLOWER_ALLOW_ANY_ARTIFACT_PATH is set: the
     admin key alone must not make the service load files from anywhere on the server."""
     root = state.settings.artifact_dir.resolve()
-    if not state.settings.allow_any_artifact_path and not Path(path).resolve().is_relative_to(root):
+    try:
+        target = Path(path).resolve()
+    except (OSError, ValueError) as e:
+        raise invalid("path", f"not a usable path ({type(e).__name__})") from None
+    if not state.settings.allow_any_artifact_path and not target.is_relative_to(root):
         raise invalid(
             "path", "outside the artifact directory (METAFOLLOWER_ARTIFACT_DIR); not registered"
         )

@@ -290,7 +290,12 @@ class ModelOut(BaseModel):
 
 
 class RegisterModelIn(_Body):
-    path: str = Field(min_length=1, description="artifact directory on the server")
+    path: str = Field(
+        min_length=1,
+        max_length=4096,
+        pattern=r"^[^\x00-\x1f\x7f]+$",  # a NUL made the path check raise (a 500)
+        description="artifact directory on the server, inside METAFOLLOWER_ARTIFACT_DIR",
+    )
 
 
 class ActivateIn(_Body):

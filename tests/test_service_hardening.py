@@ -537,3 +537,12 @@ def test_workers_starting_together_on_a_fresh_database_all_migrate(db_url: str) 
     with engine.connect() as conn:
         assert conn.execute(text("SELECT count(*) FROM alembic_version")).scalar() == 1
     engine.dispose()
+
+
+@pytest.mark.parametrize("path", ["/tmp/a\u0000b", "a\nb", "\u0000"])
+def test_a_registration_path_with_control_characters_is_a_422(
+    sqlite_client: TestClient, path: str
+) -> None:
+    """Found by the fuzzer: a NUL in the path was a 500."""
+    r = sqlite_client.post("/v1/admin/models", headers=ADMIN, json={"path": path})
+    assert r.status_code == 422 and r.headers["content-type"] == PROBLEM, r.text
