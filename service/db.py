@@ -90,8 +90,9 @@ MIGRATION_LOCK = 0x4D46_4D49_4752  # "MFMIGR": the advisory lock id of migration
 
 @contextmanager
 def migration_lock(url: str) -> Iterator[None]:
-    """One migrating process at a time: several workers starting together on a fresh
-    database otherwise race to create the schema (and all but one fail to start)."""
+    """One process at a time migrates or syncs start-up rows: several workers starting
+    together on a fresh database otherwise race to create the schema, the fleets and the
+    artifact rows (and all but one fail to start)."""
     if url.startswith("postgresql"):
         engine = create_engine(url, poolclass=NullPool)
         try:
@@ -116,7 +117,11 @@ def migration_lock(url: str) -> Iterator[None]:
             fcntl.flock(lock, fcntl.LOCK_UN)
 
 
-def upgrade(url: str, revision: str = "head") -> None:
+def upgrade(url: str, revision: str = "head", *, lock: bool = True) -> None:
+    """Migrate to `revision`; lock=False when the caller holds migration_lock already."""
+    if not lock:
+        command.upgrade(alembic_config(url), revision)
+        return
     with migration_lock(url):
         command.upgrade(alembic_config(url), revision)
 

@@ -12,7 +12,7 @@ from metafollower.artifact import ArtifactError
 from service import store
 from service.adapt_pool import AdaptPool
 from service.config import Settings
-from service.db import Database, upgrade
+from service.db import Database, migration_lock, upgrade
 from service.jobs import JobRunner
 from service.registry import ActiveModel, DriverCache, Registry, configure_torch
 from service.security import DEFAULT_FLEET, KeyRing, RateLimiter
@@ -23,12 +23,15 @@ log = structlog.get_logger("metafollower.service")
 
 def build_state(settings: Settings) -> AppState:
     configure_torch(settings.torch_threads)
-    if settings.auto_migrate:
-        upgrade(settings.database_url)
     db = Database(settings.database_url)
     fleet_keys = settings.fleet_keys
-    with db.writing() as s:
-        fleet_ids = store.ensure_fleets(s, sorted(fleet_keys) or [DEFAULT_FLEET])
+    registry = Registry(DriverCache(settings.cache_size, settings.cache_ttl_s))
+    with migration_lock(settings.database_url):  # other workers wait: no start-up races
+        if settings.auto_migrate:
+            upgrade(settings.database_url, lock=False)
+        with db.writing() as s:
+            fleet_ids = store.ensure_fleets(s, sorted(fleet_keys) or [DEFAULT_FLEET])
+        load_model(db, registry, settings)
     admin = settings.admin_key.get_secret_value() if settings.admin_key else None
     limiter = RateLimiter(settings.rate_limit, settings.rate_limit_storage)
     keys = KeyRing(fleet_keys, admin, fleet_ids, limiter if limiter.items else None)
@@ -38,8 +41,6 @@ def build_state(settings: Settings) -> AppState:
         )
     if admin is None:
         log.info("no METAFOLLOWER_ADMIN_KEY: the admin API is disabled")
-    registry = Registry(DriverCache(settings.cache_size, settings.cache_ttl_s))
-    load_model(db, registry, settings)
     started = time.perf_counter()
     kernel.warm_up()  # compiled once per machine (Numba's disk cache), loaded in ~1 s after
     log.info("serving kernels ready", seconds=round(time.perf_counter() - started, 2))

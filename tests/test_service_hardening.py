@@ -546,3 +546,28 @@ def test_a_registration_path_with_control_characters_is_a_422(
     """Found by the fuzzer: a NUL in the path was a 500."""
     r = sqlite_client.post("/v1/admin/models", headers=ADMIN, json={"path": path})
     assert r.status_code == 422 and r.headers["content-type"] == PROBLEM, r.text
+
+
+def test_apps_starting_together_on_a_fresh_database_all_start(
+    db_url: str, artifact_dir: Path, tmp_path: Path
+) -> None:
+    """Workers start at once: migrations, fleet rows and the artifact row are made once."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from service.startup import build_state
+
+    settings_ = make_settings(db_url, artifact_dir, tmp_path)
+    with ThreadPoolExecutor(3) as pool:
+        states = [f.result() for f in [pool.submit(build_state, settings_) for _ in range(3)]]
+    try:
+        assert all(s.registry.active is not None for s in states)
+        with states[0].db.reading() as s:
+            from service import store
+
+            assert len(store.artifact_rows(s)) == 1
+    finally:
+        for st_ in states:
+            if st_.watcher is not None:
+                st_.watcher.stop()
+            st_.jobs.shutdown(wait=False)
+            st_.db.dispose()

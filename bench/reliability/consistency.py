@@ -98,9 +98,9 @@ def predict_cost(url: str, *, n: int, seed: int) -> dict[str, Any]:
             "/v1/drivers/cost/events",
             json={"events": [event_json(e, f"e{i}") for i, e in enumerate(events)]},
         )
-        personalized = c.post("/v1/drivers/cost/adapt", json={"wait": True}).json()["activated"]
+        c.post("/v1/drivers/cost/adapt", json={"wait": True})
         for _ in range(20):
-            c.post("/v1/drivers/cost/predict", json=probe)
+            personalized = c.post("/v1/drivers/cost/predict", json=probe).json()["personalized"]
         times = []
         for _ in range(n):
             t0 = time.perf_counter()
