@@ -46,13 +46,13 @@ def driver_weights(
     cached = state.registry.cache.get(key, model.version)
     if state.settings.consistency == "ttl" and cached is not None:
         return model, cached
-    with state.db.reading() as s:
+    with state.db.engine.connect() as conn:  # a Core connection: half an ORM session's cost
         current = store.active_adaptation_id(
-            s, fleet_id=fleet_id, driver_id=driver_id, version=model.version
+            conn, fleet_id=fleet_id, driver_id=driver_id, version=model.version
         )
         if cached is not None and cached.adaptation_id == current:
             return model, cached
-        data = store.delta_bytes(s, adaptation_id=current) if current is not None else None
+        data = store.delta_bytes(conn, adaptation_id=current) if current is not None else None
     if data is None:
         current = None  # deleted between the two reads: the population model
     weights = DriverWeights(

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from sqlalchemy import func, select, update
+from sqlalchemy import Connection, func, select, update
 from sqlalchemy.orm import Session
 
 from metafollower.events import Event as CoreEvent
@@ -193,7 +193,7 @@ def active_adaptation(session: Session, *, driver_pk: int, version: str) -> Adap
 
 
 def active_adaptation_id(
-    session: Session, *, fleet_id: int, driver_id: str, version: str
+    session: Session | Connection, *, fleet_id: int, driver_id: str, version: str
 ) -> int | None:
     """The id of the driver's active delta for `version` (None: the population model).
 
@@ -215,7 +215,7 @@ def active_adaptation_id(
     return session.scalar(query)
 
 
-def delta_bytes(session: Session, *, adaptation_id: int) -> bytes | None:
+def delta_bytes(session: Session | Connection, *, adaptation_id: int) -> bytes | None:
     return session.scalar(select(Adaptation.delta).where(Adaptation.id == adaptation_id))
 
 
