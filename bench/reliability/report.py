@@ -9,6 +9,13 @@ def _yes(ok: bool | None) -> str:
     return "yes" if ok else ("—" if ok is None else "**NO**")
 
 
+def _reason(text: str) -> str:
+    """The refusal without the run's scratch path (which only names the directory)."""
+    head, _, rest = text.partition(": /")
+    tail = rest.split(": ", 1)[1] if ": " in rest else rest
+    return f"{head}: …: {tail}"[:110].replace("|", "/")
+
+
 def _lag(run: dict[str, Any]) -> str:
     lag = run.get("event_loop_lag") or {}
     if not lag.get("ticks"):
@@ -93,7 +100,7 @@ def markdown(r: dict[str, Any]) -> str:
         for fault, st in a["startup"].items():
             act = a["activation"].get(fault, {})
             lines.append(
-                f"| {fault} | {st['readyz']}, {st['predict']} | {st['reason'][:70]} "
+                f"| {fault} | {st['readyz']}, {st['predict']} | {_reason(st['reason'])} "
                 f"| {act.get('activate', '—')} | {act.get('register', '—')} "
                 f"| {_yes(act.get('still_serving'))} |"
             )
