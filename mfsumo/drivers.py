@@ -92,8 +92,13 @@ def weights_from_db(artifact: Artifact, db_url: str, maps: list[DriverMap]) -> d
                     raise ValueError(f"fleet {m.fleet!r} is not in {db_url}")
                 if store.get_driver(s, fleet_id=fleet_id, driver_id=m.driver) is None:
                     raise ValueError(f"driver {m.key!r} is not in {db_url}")
-                data = store.active_delta_bytes(
+                adaptation_id = store.active_adaptation_id(
                     s, fleet_id=fleet_id, driver_id=m.driver, version=artifact.version
+                )
+                data = (
+                    store.delta_bytes(s, adaptation_id=adaptation_id)
+                    if adaptation_id is not None
+                    else None
                 )
                 if data is None:
                     print(

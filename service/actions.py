@@ -15,10 +15,9 @@ import structlog
 from metafollower.artifact import ArtifactError, read_manifest
 from metafollower.events import read_events, write_events
 from metafollower.inference import Weights
-from metafollower.personalize import personalize
 from service import metrics, store
-from service.personalize import pack_delta, weights_with_delta
-from service.problems import Problem
+from service.personalize import weights_with_delta
+from service.problems import Problem, invalid
 from service.registry import ActiveModel, DriverWeights
 from service.state import AppState
 
@@ -35,18 +34,29 @@ def active_model(state: AppState) -> ActiveModel:
 def driver_weights(
     state: AppState, *, fleet_id: int, driver_id: str
 ) -> tuple[ActiveModel, DriverWeights]:
-    """The weights to serve a driver: cached; on a miss one query for the active delta."""
+    """The weights to serve a driver.
+
+    With `consistency = "strict"` (the default) every call reads the id of the driver's
+    active delta (one index-only query) and uses the cached weights only if they came from
+    that delta: a deletion or an activation made through any worker or instance is seen by
+    the next request. With "ttl" a cached entry is trusted until the cache TTL.
+    """
     model = active_model(state)
     key = (fleet_id, driver_id)
     cached = state.registry.cache.get(key, model.version)
-    if cached is not None:
+    if state.settings.consistency == "ttl" and cached is not None:
         return model, cached
-    with state.db.reading() as s:
-        data = store.active_delta_bytes(
-            s, fleet_id=fleet_id, driver_id=driver_id, version=model.version
+    with state.db.engine.connect() as conn:  # a Core connection: half an ORM session's cost
+        current = store.active_adaptation_id(
+            conn, fleet_id=fleet_id, driver_id=driver_id, version=model.version
         )
+        if cached is not None and cached.adaptation_id == current:
+            return model, cached
+        data = store.delta_bytes(conn, adaptation_id=current) if current is not None else None
+    if data is None:
+        current = None  # deleted between the two reads: the population model
     weights = DriverWeights(
-        model.version, Weights.of(weights_with_delta(model, data)), data is not None
+        model.version, Weights.of(weights_with_delta(model, data)), data is not None, current
     )
     state.registry.cache.put(key, weights)
     return model, weights
@@ -64,17 +74,10 @@ def adapt_driver(
         driver_pk = driver.id
     if not events:
         raise Problem(409, f"driver {driver_id!r} has no stored events to adapt on")
-    current = weights_with_delta(model, previous.delta) if previous is not None else None
     try:
         with metrics.ADAPT_SECONDS.time():
-            outcome = personalize(
-                model.model,
-                model.meta_init,
-                events,
-                model.adapt_config,
-                inner_lrs=model.artifact.inner_lrs,
-                current=current,
-                steps=steps,
+            out = state.adapter.run(
+                model, events, previous.delta if previous is not None else None, steps
             )
     except ValueError as e:
         metrics.ADAPT_FAILURES.inc()
@@ -82,46 +85,30 @@ def adapt_driver(
     except Exception:
         metrics.ADAPT_FAILURES.inc()
         raise
-    data, digest = pack_delta(outcome.delta)
     with state.db.writing() as s:
-        s.add(
-            store.Adaptation(
-                driver_pk=driver_pk,
-                artifact_version=model.version,
-                delta=data,
-                delta_sha256=digest,
-                steps=outcome.steps,
-                events_used=outcome.events_used,
-                validation_events=outcome.validation_events,
-                support_loss_before=outcome.support_loss_before,
-                support_loss_after=outcome.support_loss_after,
-                validation_before=outcome.validation_before,
-                validation_after=outcome.validation_after,
-                activated=outcome.activated,
-                reason=outcome.reason,
-                duration_s=outcome.duration_s,
-            )
-        )
+        s.add(store.Adaptation(driver_pk=driver_pk, artifact_version=model.version, **out))
     state.registry.cache.invalidate((fleet_id, driver_id))
-    metrics.ADAPTATIONS.labels(activated=str(outcome.activated).lower()).inc()
+    metrics.ADAPTATIONS.labels(activated=str(out["activated"]).lower()).inc()
     return {
         "driver_id": driver_id,
         "model_version": model.version,
-        "steps": outcome.steps,
-        "events_used": outcome.events_used,
-        "validation_events": outcome.validation_events,
-        "support_loss_before": outcome.support_loss_before,
-        "support_loss_after": outcome.support_loss_after,
-        "validation_before": outcome.validation_before,
-        "validation_after": outcome.validation_after,
-        "activated": outcome.activated,
-        "reason": outcome.reason,
-        "duration_s": outcome.duration_s,
+        **{k: v for k, v in out.items() if k not in ("delta", "delta_sha256")},
     }
 
 
 def register_model(state: AppState, *, path: str) -> dict[str, Any]:
-    """Verify an artifact directory fully (weights included) and record it."""
+    """Verify an artifact directory fully (weights included) and record it. Only a directory
+    inside METAFOLLOWER_ARTIFACT_DIR, unless METAFOLLOWER_ALLOW_ANY_ARTIFACT_PATH is set: the
+    admin key alone must not make the service load files from anywhere on the server."""
+    root = state.settings.artifact_dir.resolve()
+    try:
+        target = Path(path).resolve()
+    except (OSError, ValueError) as e:
+        raise invalid("path", f"not a usable path ({type(e).__name__})") from None
+    if not state.settings.allow_any_artifact_path and not target.is_relative_to(root):
+        raise invalid(
+            "path", "outside the artifact directory (METAFOLLOWER_ARTIFACT_DIR); not registered"
+        )
     try:
         loaded = ActiveModel.load(path)
     except ArtifactError as e:

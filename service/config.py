@@ -4,8 +4,9 @@ from __future__ import annotations
 
 from functools import lru_cache
 from pathlib import Path
+from typing import Any, Literal
 
-from pydantic import SecretStr, field_validator, model_validator
+from pydantic import SecretStr, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -29,21 +30,35 @@ def _check_secret(value: str, what: str) -> None:
         raise ValueError(f"{what} is a placeholder or shorter than {MIN_KEY_LENGTH} characters")
 
 
+class SettingsError(ValueError):
+    """Refused settings: which variable and why, never the value given (keys among them)."""
+
+
 class Settings(BaseSettings):
-    model_config = SettingsConfigDict(env_prefix="METAFOLLOWER_", env_file=".env", extra="ignore")
+    # hide_input_in_errors: a refused setting never echoes its value (keys among them).
+    model_config = SettingsConfigDict(
+        env_prefix="METAFOLLOWER_", env_file=".env", extra="ignore", hide_input_in_errors=True
+    )
 
     database_url: str = "sqlite:///./metafollower.db"
     artifact: Path = DEFAULT_ARTIFACT
     api_keys: SecretStr | None = None  # "fleet:key,fleet:key"; unset: open, one default fleet
     admin_key: SecretStr | None = None  # unset: the admin API is disabled
-    artifact_dir: Path = Path("./artifacts")  # where retraining jobs write new artifacts
+    artifact_dir: Path = Path("./artifacts")  # retraining writes here; registration reads here
+    allow_any_artifact_path: bool = False  # register artifacts from outside artifact_dir too
     auto_migrate: bool = True  # apply Alembic migrations at start-up
     cache_size: int = 4096  # drivers whose adapted weights stay in memory (LRU)
-    cache_ttl_s: float = 30.0  # re-check the database after this long (several instances)
+    # "strict": each prediction reads the driver's active delta id (a deletion or activation
+    # on any worker is seen at once); "ttl": trust the cache until cache_ttl_s.
+    consistency: Literal["strict", "ttl"] = "strict"
+    cache_ttl_s: float = 30.0  # with "ttl": re-read the database after this long
     model_refresh_s: float = 10.0  # follow an activation made by another worker or instance
     job_workers: int = 1
+    adapt_processes: int = 1  # adaptations run in these worker processes (0: in-process)
     torch_threads: int = 1  # small tensors: one thread per request beats shared threads
-    max_body_bytes: int = 64 * 1024 * 1024
+    rate_limit: str = "6000/minute"  # per API key ("100/second;6000/minute"); "": none
+    rate_limit_storage: str = "memory://"  # per process; "redis://host:6379" shared
+    max_body_bytes: int = 16 * 1024 * 1024  # larger uploads: several requests
     max_events_per_request: int = 200
     max_event_samples: int = 36_000
     max_histories: int = 1024
@@ -52,6 +67,17 @@ class Settings(BaseSettings):
     log_level: str = "INFO"
     log_json: bool = True
 
+    def __init__(self, **values: Any) -> None:
+        try:
+            super().__init__(**values)
+        except ValidationError as e:
+            # pydantic keeps each refused input in e.errors(): none of it leaves this frame.
+            lines = [
+                f"{_variable(err['loc'])}: {err['msg']}"
+                for err in e.errors(include_input=False, include_context=False, include_url=False)
+            ]
+            raise SettingsError("invalid settings: " + "; ".join(lines)) from None
+
     @field_validator("api_keys")
     @classmethod
     def _keys_well_formed(cls, value: SecretStr | None) -> SecretStr | None:
@@ -59,6 +85,15 @@ class Settings(BaseSettings):
             parse_fleet_keys(value.get_secret_value())
             return value
         return None
+
+    @field_validator("rate_limit")
+    @classmethod
+    def _rate_limit_parses(cls, value: str) -> str:
+        from limits import parse_many
+
+        if value.strip():
+            parse_many(value)  # ValueError names what it cannot read
+        return value
 
     @field_validator("admin_key")
     @classmethod
@@ -72,13 +107,14 @@ class Settings(BaseSettings):
     def _admin_key_is_not_a_fleet_key(self) -> Settings:
         if self.admin_key and self.api_keys:
             admin = self.admin_key.get_secret_value()
-            if admin in parse_fleet_keys(self.api_keys.get_secret_value()).values():
+            fleet_keys = parse_fleet_keys(self.api_keys.get_secret_value())
+            if any(admin in keys for keys in fleet_keys.values()):
                 raise ValueError("METAFOLLOWER_ADMIN_KEY must differ from every fleet key")
         return self
 
     @property
-    def fleet_keys(self) -> dict[str, str]:
-        """Fleet name → key; empty when the service runs open."""
+    def fleet_keys(self) -> dict[str, tuple[str, ...]]:
+        """Fleet name → its keys; empty when the service runs open."""
         return parse_fleet_keys(self.api_keys.get_secret_value()) if self.api_keys else {}
 
     @property
@@ -86,19 +122,24 @@ class Settings(BaseSettings):
         return self.database_url.startswith("sqlite")
 
 
-def parse_fleet_keys(text: str) -> dict[str, str]:
-    keys: dict[str, str] = {}
+def _variable(loc: tuple[int | str, ...]) -> str:
+    return "METAFOLLOWER_" + ".".join(map(str, loc)).upper() if loc else "settings"
+
+
+def parse_fleet_keys(text: str) -> dict[str, tuple[str, ...]]:
+    """Fleet → its keys. A fleet may be listed more than once: each of its keys is valid (a
+    new key goes live beside the old one, clients move over, then the old one is removed)."""
+    keys: dict[str, list[str]] = {}
     for item in filter(None, (part.strip() for part in text.split(","))):
         fleet, sep, key = item.partition(":")
         if not sep or not fleet.strip() or not key.strip():
             raise ValueError("METAFOLLOWER_API_KEYS must be 'fleet:key,fleet:key'")
-        _check_secret(key.strip(), f"the key of fleet {fleet.strip()!r}")
-        if fleet.strip() in keys:
-            raise ValueError(f"fleet {fleet.strip()!r} is listed twice in METAFOLLOWER_API_KEYS")
-        keys[fleet.strip()] = key.strip()
-    if len(set(keys.values())) != len(keys):
-        raise ValueError("two fleets share one key in METAFOLLOWER_API_KEYS")
-    return keys
+        _check_secret(key.strip(), f"a key of fleet {fleet.strip()!r}")
+        keys.setdefault(fleet.strip(), []).append(key.strip())
+    every = [k for ks in keys.values() for k in ks]
+    if len(set(every)) != len(every):
+        raise ValueError("a key is listed twice in METAFOLLOWER_API_KEYS (keys must differ)")
+    return {fleet: tuple(ks) for fleet, ks in keys.items()}
 
 
 @lru_cache

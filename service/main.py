@@ -2,20 +2,23 @@
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
 import structlog
 from fastapi import FastAPI
+from fastapi_offline import FastAPIOffline
 
 from metafollower import __version__
-from service import logs, problems
+from service import logs, metrics, openapi, problems
 from service.api import admin, drivers, health, jobs, models, profile, serving, style
 from service.config import Settings, get_settings
 from service.middleware import BodyLimit, RequestMetrics
 from service.startup import build_state
 
 log = structlog.get_logger("metafollower.service")
+DOCS_ASSETS = "/docs/assets"
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -24,22 +27,29 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.mf = build_state(settings)
+        lag = asyncio.create_task(metrics.watch_event_loop())
         try:
             yield
         finally:
+            lag.cancel()
             if app.state.mf.watcher is not None:
                 app.state.mf.watcher.stop()
             app.state.mf.jobs.shutdown(wait=False)
+            app.state.mf.adapter.shutdown()
             app.state.mf.db.dispose()
 
     logs.configure(settings.log_level, settings.log_json)
-    app = FastAPI(
+    # /docs and /redoc from assets installed with the service (fastapi-offline bundles Swagger
+    # UI and ReDoc): the page works where no CDN is reachable, as on many fleet back-ends.
+    app = FastAPIOffline(
+        static_url=DOCS_ASSETS,
         title="MetaFollower",
         version=__version__,
         summary="Personalised car-following: a meta-learned LSTM-IDM adapted to each driver.",
         lifespan=lifespan,
     )
     problems.install(app)
+    openapi.install(app)
     for router in (
         health.router,
         models.router,

@@ -6,22 +6,76 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from fastapi import Path
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
 from metafollower.events import MAX_SPEED
 
-Spacing = Annotated[float, Field(gt=0.0, le=1000.0, allow_inf_nan=False)]
-Speed = Annotated[float, Field(ge=0.0, le=MAX_SPEED, allow_inf_nan=False)]
-Accel = Annotated[float, Field(ge=-30.0, le=30.0, allow_inf_nan=False)]
-Dt = Annotated[float, Field(gt=0.0, le=1.0, allow_inf_nan=False, description="sample interval, s")]
-ID_PATTERN = r"^[^\s/?#]+$"  # printable, no whitespace, usable in a URL path
+MAX_ACCEL_STORED = 30.0  # m/s², given or derived from the speeds; beyond it a unit error
+
+
+def _positive_in_float32(value: float) -> float:
+    """Series are stored as float32: a spacing that rounds to 0 there is not > 0."""
+    if not np.float32(value) > 0:
+        raise ValueError("must be > 0 in float32 (the stored precision); this rounds to 0")
+    return value
+
+
+# strict: a JSON boolean is not a number (JSON integers still are).
+Spacing = Annotated[
+    float,
+    Field(gt=0.0, le=1000.0, allow_inf_nan=False, strict=True, description="gap, m"),
+    AfterValidator(_positive_in_float32),
+]
+Speed = Annotated[
+    float, Field(ge=0.0, le=MAX_SPEED, allow_inf_nan=False, strict=True, description="m/s")
+]
+Accel = Annotated[
+    float,
+    Field(
+        ge=-MAX_ACCEL_STORED,
+        le=MAX_ACCEL_STORED,
+        allow_inf_nan=False,
+        strict=True,
+        description="m/s²",
+    ),
+]
+Dt = Annotated[
+    float,
+    Field(
+        gt=0.0,
+        le=1.0,
+        allow_inf_nan=False,
+        strict=True,
+        description="sample interval, s; must equal the active model's dt "
+        "(GET /v1/models/active: manifest.model_config.dt), else 422",
+    ),
+]
+# Printable, no whitespace, no control characters (C0, DEL, C1), usable in a URL path.
+ID_PATTERN = r"^[^\x00-\x20\x7f-\x9f\s/?#]+$"
 ExternalId = Annotated[str, Field(min_length=1, max_length=128, pattern=ID_PATTERN)]
 DriverId = Annotated[
     str,
     Path(min_length=1, max_length=128, pattern=ID_PATTERN, description="the fleet's own driver id"),
 ]
 HARD_SAMPLE_CAP = 1_000_000  # the schema's own bound; the configured caps are lower
+
+
+class ProblemError(BaseModel):
+    loc: str = Field(description="the field, dotted with indices: events[0].spacing[3]")
+    msg: str
+
+
+class Problem(BaseModel):
+    """An error (RFC 9457 problem details), served as application/problem+json."""
+
+    type: str = "about:blank"
+    title: str
+    status: int
+    detail: str
+    instance: str | None = None
+    errors: list[ProblemError] | None = Field(default=None, description="on 422: each field")
 
 
 class _Body(BaseModel):
@@ -120,7 +174,10 @@ class DriverOut(BaseModel):
 
 class AdaptIn(_Body):
     steps: int | None = Field(
-        default=None, ge=0, description="inner steps; default: the artifact's K"
+        default=None,
+        ge=0,
+        description="inner steps; default: the artifact's K; at most "
+        "METAFOLLOWER_MAX_ADAPT_STEPS (50 by default), else 422",
     )
     wait: bool = True
 
@@ -178,6 +235,11 @@ class BatchPredictOut(BaseModel):
 
 
 class RolloutIn(_Body):
+    """A closed-loop rollout behind `leader_speed`. Its start is either initial_spacing +
+    initial_follower_speed (held for the network's window) or an observed warmup history
+    ending at the first step, not both (422 otherwise); warmup.dt must equal dt, and dt the
+    active model's; at most METAFOLLOWER_MAX_ROLLOUT_STEPS leader samples."""
+
     dt: Dt
     leader_speed: list[Speed] = Field(min_length=2, max_length=HARD_SAMPLE_CAP)
     initial_spacing: Spacing | None = None
@@ -231,7 +293,12 @@ class ModelOut(BaseModel):
 
 
 class RegisterModelIn(_Body):
-    path: str = Field(min_length=1, description="artifact directory on the server")
+    path: str = Field(
+        min_length=1,
+        max_length=4096,
+        pattern=r"^[^\x00-\x1f\x7f]+$",  # a NUL made the path check raise (a 500)
+        description="artifact directory on the server, inside METAFOLLOWER_ARTIFACT_DIR",
+    )
 
 
 class ActivateIn(_Body):

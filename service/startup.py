@@ -10,11 +10,12 @@ import structlog
 from metafollower import kernel
 from metafollower.artifact import ArtifactError
 from service import store
+from service.adapt_pool import AdaptPool
 from service.config import Settings
-from service.db import Database, upgrade
+from service.db import Database, migration_lock, upgrade
 from service.jobs import JobRunner
 from service.registry import ActiveModel, DriverCache, Registry, configure_torch
-from service.security import DEFAULT_FLEET, KeyRing
+from service.security import DEFAULT_FLEET, KeyRing, RateLimiter
 from service.state import AppState
 
 log = structlog.get_logger("metafollower.service")
@@ -22,29 +23,35 @@ log = structlog.get_logger("metafollower.service")
 
 def build_state(settings: Settings) -> AppState:
     configure_torch(settings.torch_threads)
-    if settings.auto_migrate:
-        upgrade(settings.database_url)
     db = Database(settings.database_url)
     fleet_keys = settings.fleet_keys
-    with db.writing() as s:
-        fleet_ids = store.ensure_fleets(s, sorted(fleet_keys) or [DEFAULT_FLEET])
+    registry = Registry(DriverCache(settings.cache_size, settings.cache_ttl_s))
+    with migration_lock(settings.database_url):  # other workers wait: no start-up races
+        if settings.auto_migrate:
+            upgrade(settings.database_url, lock=False)
+        with db.writing() as s:
+            fleet_ids = store.ensure_fleets(s, sorted(fleet_keys) or [DEFAULT_FLEET])
+        load_model(db, registry, settings)
     admin = settings.admin_key.get_secret_value() if settings.admin_key else None
-    keys = KeyRing(fleet_keys, admin, fleet_ids)
+    limiter = RateLimiter(settings.rate_limit, settings.rate_limit_storage)
+    keys = KeyRing(fleet_keys, admin, fleet_ids, limiter if limiter.items else None)
     if keys.open:
         log.warning(
             "no METAFOLLOWER_API_KEYS: the service runs open, every caller is fleet 'default'"
         )
     if admin is None:
         log.info("no METAFOLLOWER_ADMIN_KEY: the admin API is disabled")
-    registry = Registry(DriverCache(settings.cache_size, settings.cache_ttl_s))
-    load_model(db, registry, settings)
     started = time.perf_counter()
     kernel.warm_up()  # compiled once per machine (Numba's disk cache), loaded in ~1 s after
     log.info("serving kernels ready", seconds=round(time.perf_counter() - started, 2))
     jobs = JobRunner(db, settings.job_workers)
     if recovered := jobs.recover():
         log.warning("jobs interrupted by a restart marked failed", count=recovered)
-    state = AppState(settings=settings, db=db, registry=registry, keys=keys, jobs=jobs)
+    adapter = AdaptPool(settings.adapt_processes, settings.torch_threads)
+    adapter.warm_up()
+    state = AppState(
+        settings=settings, db=db, registry=registry, keys=keys, jobs=jobs, adapter=adapter
+    )
     if settings.model_refresh_s > 0:
         state.watcher = ModelWatcher(db, registry, settings.model_refresh_s)
         state.watcher.start()

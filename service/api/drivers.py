@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Response, status
+from fastapi import APIRouter, Depends, Query, Response, status
 
-from service import actions, store
+from service import actions, bodies, store
 from service.deps import FleetDep, StateDep
 from service.problems import Problem
 from service.schemas import (
@@ -22,9 +22,11 @@ from service.schemas import (
     EventSummary,
     JobAccepted,
 )
-from service.validation import check_events
+from service.validation import check_derived_accel, check_events
 
 router = APIRouter(prefix="/v1/drivers", tags=["drivers"])
+MAX_LIMIT = 10_000
+MAX_OFFSET = 1_000_000_000  # far beyond any driver's events; keeps the SQL integer in range
 
 
 def _driver_out(state: StateDep, s, driver: store.Driver) -> DriverOut:
@@ -98,9 +100,17 @@ def delete_driver(driver_id: DriverId, state: StateDep, fleet: FleetDep) -> Resp
     return Response(status_code=204)
 
 
-@router.post("/{driver_id}/events", response_model=EventsAccepted, status_code=201)
+@router.post(
+    "/{driver_id}/events",
+    response_model=EventsAccepted,
+    status_code=201,
+    openapi_extra=bodies.declare(EventsIn),
+)
 def post_events(
-    driver_id: DriverId, body: EventsIn, state: StateDep, fleet: FleetDep
+    driver_id: DriverId,
+    body: Annotated[EventsIn, Depends(bodies.parsed(EventsIn))],
+    state: StateDep,
+    fleet: FleetDep,
 ) -> EventsAccepted:
     """Store events (all or none); an event_id seen before with the same content is a duplicate."""
     model = actions.active_model(state)
@@ -116,6 +126,7 @@ def post_events(
         )
         for e in body.events
     ]
+    check_derived_accel(prepared)
     from sqlalchemy.exc import IntegrityError
 
     try:
@@ -132,8 +143,8 @@ def get_events(
     driver_id: DriverId,
     state: StateDep,
     fleet: FleetDep,
-    limit: Annotated[int, Query(ge=1, le=10_000)] = 1000,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    limit: Annotated[int, Query(ge=1, le=MAX_LIMIT)] = 1000,
+    offset: Annotated[int, Query(ge=0, le=MAX_OFFSET)] = 0,
 ) -> EventList:
     """The driver's events in arrival order (ids, lengths, time stored)."""
     with state.db.reading() as s:

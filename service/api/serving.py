@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Annotated
+
 import numpy as np
-from fastapi import APIRouter
+from fastapi import APIRouter, Depends
 
 from metafollower import inference
-from service import actions
+from metafollower.simulate import MAX_ACCEL, MAX_DECEL
+from service import actions, bodies
 from service.deps import FleetDep, StateDep
 from service.schemas import (
     BatchPredictIn,
@@ -24,6 +27,22 @@ from service.validation import check_histories, check_rollout
 router = APIRouter(prefix="/v1/drivers", tags=["serving"])
 
 
+def physical(
+    accel: np.ndarray, idm: np.ndarray | None, bounds: dict[str, tuple[float, float]]
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """What the service answers: the acceleration within the simulator's limits (a rollout
+    from the same state is clamped there too) and the IDM parameters within their bounds.
+
+    The network's raw one-step acceleration is unbounded: IDM's interaction term grows as
+    (s*/s)², so a gap of centimetres at speed gives hundreds of thousands of m/s².
+    """
+    accel = np.clip(np.nan_to_num(accel, nan=-MAX_DECEL), -MAX_DECEL, MAX_ACCEL)
+    if idm is None:
+        return accel, None
+    lo, hi = (np.array(x) for x in zip(*bounds.values(), strict=True))
+    return accel, np.clip(idm, lo, hi)
+
+
 def _predict(
     state: StateDep, fleet_id: int, driver_id: str, histories: list[History]
 ) -> list[PredictOut]:
@@ -36,6 +55,7 @@ def _predict(
         dt=model.dt,
     )
     names = model.model.config.param_names
+    accel, idm = physical(accel, idm, model.model.config.bounds)
     return [
         PredictOut(
             acceleration=float(accel[i]),
@@ -56,21 +76,36 @@ async def predict(
     """The driver's acceleration now, from its recent history (newest last).
 
     Runs on the event loop: one history costs about a millisecond (at most 150 steps), less
-    than handing it to a worker thread and back; a cache miss is one indexed query.
+    than handing it to a worker thread and back. Each call reads the driver's active delta id
+    (one index-only query, METAFOLLOWER_CONSISTENCY=strict); a changed id, one more query.
     """
     return _predict(state, fleet.id, driver_id, [body])[0]
 
 
-@router.post("/{driver_id}/predict/batch", response_model=BatchPredictOut)
+@router.post(
+    "/{driver_id}/predict/batch",
+    response_model=BatchPredictOut,
+    openapi_extra=bodies.declare(BatchPredictIn),
+)
 def predict_batch(
-    driver_id: DriverId, body: BatchPredictIn, state: StateDep, fleet: FleetDep
+    driver_id: DriverId,
+    body: Annotated[BatchPredictIn, Depends(bodies.parsed(BatchPredictIn))],
+    state: StateDep,
+    fleet: FleetDep,
 ) -> BatchPredictOut:
     """Several histories of one driver at once."""
     return BatchPredictOut(predictions=_predict(state, fleet.id, driver_id, body.histories))
 
 
-@router.post("/{driver_id}/rollout", response_model=RolloutOut)
-def rollout(driver_id: DriverId, body: RolloutIn, state: StateDep, fleet: FleetDep) -> RolloutOut:
+@router.post(
+    "/{driver_id}/rollout", response_model=RolloutOut, openapi_extra=bodies.declare(RolloutIn)
+)
+def rollout(
+    driver_id: DriverId,
+    body: Annotated[RolloutIn, Depends(bodies.parsed(RolloutIn))],
+    state: StateDep,
+    fleet: FleetDep,
+) -> RolloutOut:
     """Simulate the driver behind a leader speed profile (closed loop, as in training)."""
     model, weights = actions.driver_weights(state, fleet_id=fleet.id, driver_id=driver_id)
     check_rollout(body, model, state.settings)
@@ -87,12 +122,16 @@ def rollout(driver_id: DriverId, body: RolloutIn, state: StateDep, fleet: FleetD
         else None,
     )
     n = len(body.leader_speed)
-    params = result.params[0, start : start + n] if result.params is not None else None
+    accel, params = physical(
+        result.follower_accel[0, start : start + n],
+        result.params[0, start : start + n] if result.params is not None else None,
+        model.model.config.bounds,
+    )
     step = int(result.collision_step[0])
     return RolloutOut(
         spacing=_floats(result.spacing[0, start : start + n]),
         follower_speed=_floats(result.follower_speed[0, start : start + n]),
-        follower_accel=_floats(result.follower_accel[0, start : start + n]),
+        follower_accel=_floats(accel),
         idm_params=IDMSeriesOut(
             **{k: _floats(params[:, j]) for j, k in enumerate(model.model.config.param_names)}
         )
