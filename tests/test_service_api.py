@@ -157,6 +157,7 @@ def test_adapt_then_predict_personalised(client: TestClient) -> None:
         "s0",
         "a",
         "b",
+        "k_dv",
     }
     r = client.post("/v1/drivers/alice/adapt", headers=A, json={"wait": True})
     assert r.status_code == 200, r.text

@@ -643,6 +643,8 @@ def run_evaluation(
         ],
         "config": config.to_dict(),
         "wall_seconds": time.perf_counter() - started,
+        # the jobs' own durations, also those read back from checkpoints of an earlier run
+        "job_seconds_total": float(sum(o["info"].get("seconds", 0.0) for o in outputs)),
         "workers": jobs,
     }
 

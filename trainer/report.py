@@ -94,7 +94,9 @@ def _summary(report: dict[str, Any]) -> str:
         "support : query = 1 : 2, chronological (support = its earliest third). "
         f"Seeds: {', '.join(map(str, report['seeds']))}. Wall time: "
         f"{report['wall_seconds'] / 60:.1f} min on {report['machine']['cores']} cores "
-        f"({report['workers']} worker processes)."
+        f"({report['workers']} worker processes); the jobs took "
+        f"{report.get('job_seconds_total', report['wall_seconds']) / 60:.1f} min in all "
+        "(with those resumed from checkpoints)."
     )
 
 
