@@ -153,3 +153,12 @@ def test_subset_keeps_the_matching_drivers_or_the_others(tmp_path, synthetic_csv
         main(["subset", "--events", str(synthetic_csv), "--match", "nobody", "--out", str(out)])
         == 2
     )
+
+
+def test_second_order_meta_training_writes_an_artifact_too(tmp_path, synthetic_csv) -> None:
+    out = tmp_path / "so"
+    args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
+    assert main([*args, "--no-first-order"]) == 0
+    training = load_artifact(out).manifest["training"]
+    assert training["config"]["first_order"] is False
+    assert [it for it, _ in training["meta_validation"]][0] == 0

@@ -263,20 +263,11 @@ def meta_train(
     if rates is not None:  # log-rates move on their own scale
         groups.append({"params": list(rates.parameters()), "lr": config.rate_lr})
     opt = torch.optim.Adam(groups)
-    history: dict[str, Any] = {
-        "query_loss": [],
-        "support_before": [],
-        "grad_norm": [],
-        "validation": [],
-    }
-    best: tuple[float, int, dict[str, torch.Tensor]] | None = None
+    selection = _Selection(model, rates, validation, config)
+    history = selection.history
     D = min(config.meta_batch, len(tasks))
     for it in tqdm(range(config.meta_iters + 1), desc=label, disable=not progress, leave=False):
-        if validation and (it % config.eval_every == 0 or it == config.meta_iters):
-            score = personalized_validation(model, validation, config, rates)
-            history["validation"].append((it, score))
-            if best is None or score < best[0]:
-                best = (score, it, _snapshot(model, rates))
+        selection.check(it)
         if it == config.meta_iters:
             break
         chosen = rng.choice(len(tasks), size=D, replace=False)
@@ -310,9 +301,7 @@ def meta_train(
         history["grad_norm"].append(_clip_and_step(weights, opt, config.outer_clip))
         history["query_loss"].append(float(loss.detach()))
         history["support_before"].append(before[0] if before else math.nan)
-    if best is not None:
-        _restore(model, rates, best[2])
-        history["best_iteration"] = best[1]
+    selection.keep_best()
     return history
 
 
@@ -347,20 +336,11 @@ def meta_train_first_order(
     adapted = set(adapted_names(model, config.adapt.scope))
     queries = [t.query.numpy() for t in tasks]
     supports = [t.support.numpy() for t in tasks]
-    history: dict[str, Any] = {
-        "query_loss": [],
-        "support_before": [],
-        "grad_norm": [],
-        "validation": [],
-    }
-    best: tuple[float, int, dict[str, torch.Tensor]] | None = None
+    selection = _Selection(model, rates, validation, config)
+    history = selection.history
     D = min(config.meta_batch, len(tasks))
     for it in tqdm(range(config.meta_iters + 1), desc=label, disable=not progress, leave=False):
-        if validation and (it % config.eval_every == 0 or it == config.meta_iters):
-            score = personalized_validation(model, validation, config, rates)
-            history["validation"].append((it, score))
-            if best is None or score < best[0]:
-                best = (score, it, _snapshot(model, rates))
+        selection.check(it)
         if it == config.meta_iters:
             break
         params = {n: p.detach() for n, p in model.named_parameters()}
@@ -394,9 +374,7 @@ def meta_train_first_order(
         sched.step()
         history["query_loss"].append(float(np.mean(q_losses)))
         history["support_before"].append(float(np.mean(s_losses)))
-    if best is not None:
-        _restore(model, rates, best[2])
-        history["best_iteration"] = best[1]
+    selection.keep_best()
     return history
 
 
@@ -412,6 +390,41 @@ def personalized_validation(
         result = model.bind(to_numpy(outcome.params)).run(task.query_np)
         scores.append(float(spacing_mse(result, task.query_np).mean()))
     return float(np.mean(scores))
+
+
+class _Selection:
+    """Model selection of the outer loop: the personalised query error of the validation
+    drivers every `eval_every` steps (and at the start and the end); the best step is kept."""
+
+    def __init__(
+        self,
+        model: CarFollower,
+        rates: InnerRates | None,
+        validation: Sequence[Task],
+        config: TrainConfig,
+    ):
+        self.model, self.rates, self.validation, self.config = model, rates, validation, config
+        self.history: dict[str, Any] = {
+            "query_loss": [],
+            "support_before": [],
+            "grad_norm": [],
+            "validation": [],
+        }
+        self.best: tuple[float, int, dict[str, torch.Tensor]] | None = None
+
+    def check(self, it: int) -> None:
+        c = self.config
+        if not self.validation or (it % c.eval_every and it != c.meta_iters):
+            return
+        score = personalized_validation(self.model, self.validation, c, self.rates)
+        self.history["validation"].append((it, score))
+        if self.best is None or score < self.best[0]:
+            self.best = (score, it, _snapshot(self.model, self.rates))
+
+    def keep_best(self) -> None:
+        if self.best is not None:
+            _restore(self.model, self.rates, self.best[2])
+            self.history["best_iteration"] = self.best[1]
 
 
 def _snapshot(model: CarFollower, rates: InnerRates | None) -> dict[str, torch.Tensor]:
