@@ -161,4 +161,4 @@ def test_second_order_meta_training_writes_an_artifact_too(tmp_path, synthetic_c
     assert main([*args, "--no-first-order"]) == 0
     training = load_artifact(out).manifest["training"]
     assert training["config"]["first_order"] is False
-    assert [it for it, _ in training["meta_validation"]][0] == 0
+    assert training["meta_validation"][0][0] == 0
