@@ -40,7 +40,8 @@ class AdaptConfig:
     loss: Literal["spacing_mse", "spacing_rmse"] = "spacing_mse"
     max_events: int = 64  # support events used per adaptation (the latest ones)
     learned_lr: bool = False  # Meta-SGD: per-weight inner rates, meta-learned, in the artifact
-    validation_share: float = 0.25  # newest events held out to accept a delta (0: no guard)
+    # newest share of events held out to accept a delta (0: none held out, none activated)
+    validation_share: float = 0.25
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
