@@ -221,12 +221,18 @@ def _serving_rows(s: dict[str, Any]) -> list[Row]:
 def _training_rows(t: dict[str, Any]) -> list[Row]:
     rows: list[Row] = [
         (
-            "MAML outer step (10 drivers, 16 + 32 events, K = 5), second-order",
+            f"MAML outer step ({t['config']['meta_batch']} drivers, "
+            f"{t['config']['query_events']} query events each), second-order (torch)",
             f"{_f(t['second_order'])} s",
             "",
             None,
         ),
-        ("MAML outer step, first-order", f"{_f(t['first_order'])} s", "", None),
+        (
+            "MAML outer step, first-order (compiled loop, shipped)",
+            f"{_f(t['first_order'])} s",
+            "",
+            None,
+        ),
         ("pre-training step (128 events)", f"{_f(t['pretrain_seconds_per_iter'], 3)} s", "", None),
         ("peak memory of meta-training", f"{_f(t['peak_rss_bytes'] / 2**20, 0)} MiB", "", None),
     ]

@@ -12,6 +12,7 @@ import torch
 from sqlalchemy import insert
 
 from bench.common import ROOT, rss_bytes, server
+from metafollower.adapt import adapted_names
 from metafollower.artifact import load_artifact
 from metafollower.synthetic import generate
 from service import store
@@ -25,9 +26,10 @@ EXAMPLES = ROOT / "examples"
 
 def run(*, work: Path, drivers: int, quick: bool) -> dict[str, Any]:
     art = load_artifact(DEFAULT_ARTIFACT)
-    delta = {
-        n: torch.randn_like(p) * 1e-3 for n, p in art.model.named_parameters()
-    }  # every weight moved
+    moved = set(adapted_names(art.model, art.adapt_config.scope))
+    delta = {  # what the artifact's inner loop moves (the head bias: 6 floats), all of it
+        n: torch.randn_like(p) * 1e-3 for n, p in art.model.named_parameters() if n in moved
+    }
     delta_bytes, digest = pack_delta(delta)
     db_path = work / "bench-storage.db"
     db_path.unlink(missing_ok=True)

@@ -1,0 +1,69 @@
+"""One fold, one configuration: the start, the personalised and the unguarded query error.
+
+The ablation rows of the closing notes come from this script; it trains with the project's
+recipe (`train_network`) and personalises each test driver as the service does:
+
+    python -m bench.ablation --fold 0 --set pretrain_driver_bias=false
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+from metafollower.adapt import apply_delta
+from metafollower.backend import to_numpy
+from metafollower.events import group_by_driver, read_events
+from metafollower.personalize import personalize
+from metafollower.simulate import Batch, spacing_mse
+from trainer.evaluate import EvalConfig, vehicle_folds
+from trainer.training import TrainConfig, split_support_query, train_network
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--events", default="data/zalazone.csv")
+    p.add_argument("--fold", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--set", nargs="*", default=[], help="TrainConfig field=JSON value")
+    p.add_argument("--adapt", nargs="*", default=[], help="AdaptConfig field=JSON value")
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    tc = replace(
+        TrainConfig(), **{k: json.loads(v) for k, v in (a.split("=", 1) for a in args.set)}
+    )
+    over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in args.adapt)}
+    tc = replace(tc, adapt=replace(tc.adapt, **over))
+    split = vehicle_folds(group_by_driver(read_events(args.events)), 5, seed=args.seed)[args.fold]
+    t0 = time.perf_counter()
+    trained = train_network("lstm_idm", split.train, tc, seed=args.seed,
+                            pooled_de=EvalConfig().pooled_de)  # fmt: skip
+    model, start = trained.model, trained.meta_init()
+    rows: dict[str, list[float]] = {"start": [], "personalised": [], "unguarded": []}
+    for evs in split.test.values():
+        support, query = split_support_query(evs)
+        q = Batch.from_events(query).numpy()
+
+        def score(params: dict[str, torch.Tensor], q: Batch = q) -> float:
+            return float(spacing_mse(model.bind(to_numpy(params)).run(q), q).mean())
+
+        outcome = personalize(model, start, support, tc.adapt, inner_lrs=trained.inner_lrs)
+        rows["start"].append(score(start))
+        rows["personalised"].append(score(outcome.params))
+        rows["unguarded"].append(score(apply_delta(start, outcome.delta)))
+    info = trained.info
+    print(json.dumps({
+        "fold": args.fold, "seed": args.seed, "set": args.set, "adapt": args.adapt,
+        "seconds": time.perf_counter() - t0, "best_iteration": info["meta_best_iteration"],
+        **{f"{k}_mean": float(np.mean(v)) for k, v in rows.items()},
+        **{f"{k}_median": float(np.median(v)) for k, v in rows.items()},
+    }))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
