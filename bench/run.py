@@ -16,7 +16,7 @@ import torch
 
 from bench import api_personalization, personalization, serving, storage, training
 from bench.common import ROOT, dispatch_overhead_us
-from trainer.report import machine
+from trainer.report import code_version, machine
 
 SECTIONS = ("personalization", "api", "serving", "training", "storage")
 
@@ -64,6 +64,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ).strip(),
         "machine": machine(),
         "started": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        **code_version(),  # which code made the figures (each section keeps its own)
         "dispatch_overhead_before": dispatch_overhead_us(),
     }
     sections = args.only or SECTIONS
@@ -95,6 +96,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         result.setdefault("sections", {})[name] = {
             "command": result["command"],
             "started": result["started"],
+            "commit": result["commit"],
+            "dirty": result["dirty"],
         }
     result["dispatch_overhead_after"] = dispatch_overhead_us()
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
@@ -294,9 +297,15 @@ def _overhead_line(r: dict[str, Any]) -> str:
 def markdown(r: dict[str, Any]) -> str:
     m = r["machine"]
     runs = sorted(
-        {(s["command"], s["started"]) for s in r.get("sections", {}).values()}, key=lambda x: x[1]
+        {
+            (s["command"], s["started"], str(s.get("commit"))[:7])
+            for s in r.get("sections", {}).values()
+        },
+        key=lambda x: x[1],
     )
-    commands = "; ".join(f"`{c}` ({t})" for c, t in runs) or f"`{r['command']}` ({r['started']})"
+    commands = "; ".join(f"`{c}` ({t}, commit {k})" for c, t, k in runs) or (
+        f"`{r['command']}` ({r['started']}, commit {str(r.get('commit'))[:7]})"
+    )
     lines = [
         "# MetaFollower benchmarks",
         "",

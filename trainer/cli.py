@@ -355,7 +355,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         "command": "python -m trainer " + shlex.join(sys.argv[1:]),
         "split_kind": kind,
         "data": data,
-        "code": code,
+        **code,
         "machine": machine(),
         "quick": bool(args.quick),
         **result,
@@ -386,6 +386,7 @@ def cmd_subset(args: argparse.Namespace) -> None:
 def cmd_identify(args: argparse.Namespace) -> None:
     from trainer.evaluate import QUICK, EvalConfig
     from trainer.identification import IdentificationConfig, markdown, run_identification
+    from trainer.report import code_version
 
     base = QUICK if args.quick else EvalConfig()
     config = IdentificationConfig(
@@ -393,9 +394,11 @@ def cmd_identify(args: argparse.Namespace) -> None:
         test_drivers=args.test_drivers,
         support_events=args.support_events,
     )
+    code = code_version()  # before the run: what the results come from
     result = run_identification(
         config, _train_config(args, base.train), seed=args.seed, progress=True
     )
+    result.update(code)
     command = "python -m trainer " + shlex.join(sys.argv[1:])
     text = markdown(result, command)
     for path, body in (

@@ -114,6 +114,9 @@ def markdown(result: dict[str, Any], command: str) -> str:
         "",
         f"`{command}` (seed {result['seed']}, {result['seconds']:.0f} s).",
         "",
+        f"Code: commit `{result.get('commit')}`"
+        + (" (uncommitted changes)." if result.get("dirty") else "."),
+        "",
         f"Meta-trained on {c['train_drivers']} synthetic IDM drivers ({c['events_per_driver']} "
         f"events of 15 s each; T 0.8–2.5 s, s0, a, b, v0 varied, parameters drifting ±10 % "
         f"within an event, process and sensor noise); best outer step "

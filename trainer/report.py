@@ -53,7 +53,7 @@ def code_version(root: Path | None = None) -> dict[str, Any]:
 
 
 def _code_line(report: dict[str, Any]) -> str:
-    code = report.get("code") or {}
+    code = report.get("code") or report  # older reports nest commit and dirty under "code"
     if not code.get("commit"):
         return "Code: not a git checkout (commit unknown)."
     dirty = " with uncommitted changes to tracked files" if code.get("dirty") else ", clean"

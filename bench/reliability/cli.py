@@ -13,7 +13,7 @@ from pathlib import Path
 from bench.common import ROOT
 from bench.reliability.harness import run
 from bench.reliability.report import markdown
-from trainer.report import machine
+from trainer.report import code_version, machine
 
 SECTIONS = ("fuzz", "security", "artifacts", "crash", "consistency", "load", "bodies")
 
@@ -38,6 +38,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ).strip(),
         "machine": machine(),
         "started": started,
+        **code_version(),  # which code made the figures
         "quick": args.quick,
     }
     out = Path(args.out)

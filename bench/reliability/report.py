@@ -32,6 +32,8 @@ def markdown(r: dict[str, Any]) -> str:
         f"`{r['command']}` · started {r['started']} · {r.get('seconds', '?')} s · "
         f"{'quick (smoke) run' if r.get('quick') else 'full run'}",
         "",
+        f"Code: commit `{r.get('commit')}`{' (uncommitted changes)' if r.get('dirty') else ''}.",
+        "",
         f"Machine: {r['machine']}",
         "",
         "Every figure below was measured by this run, on servers started in child processes as",
