@@ -1,4 +1,4 @@
-"""The adaptation step: K inner SGD steps on a driver's support events (SPEC §4).
+"""The adaptation step: K inner SGD steps on a driver's support events.
 
 The same function serves MAML meta-training (differentiable, second- or first-order) and
 the personalisation the service runs for a new driver, with the hyper-parameters the

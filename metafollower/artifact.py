@@ -1,4 +1,5 @@
-"""The versioned meta-initialisation artifact (SPEC §7): weights.safetensors + manifest.json."""
+"""The versioned meta-initialisation artifact: weights.safetensors + manifest.json, verified
+by its sha256 before anything is served from it."""
 
 from __future__ import annotations
 

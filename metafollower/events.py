@@ -1,4 +1,5 @@
-"""Canonical car-following events (SPEC §2.1): the in-memory form, file I/O and validation."""
+"""Canonical car-following events (one row per sample: driver, event, t, spacing, speeds,
+acceleration; constant dt): the in-memory form, file I/O and validation."""
 
 from __future__ import annotations
 

@@ -13,7 +13,7 @@ from metafollower.backend import Array
 IDM_PARAM_NAMES = ("v0", "T", "s0", "a", "b")
 GHR_PARAM_NAMES = ("alpha", "m", "l")
 
-# Physical bounds of the IDM parameters (SPEC §3): v0 m/s, T s, s0 m, a and b m/s².
+# Physical bounds of the IDM parameters for calibration: v0 m/s, T s, s0 m, a and b m/s².
 IDM_BOUNDS: dict[str, tuple[float, float]] = {
     "v0": (1.0, 42.0),
     "T": (0.1, 5.0),
@@ -70,8 +70,9 @@ def idm_accel(
     """IDM acceleration (paper eq. 1–3); speed ≥ 0, dv = follower − leader speed.
 
     params [..., 5] in IDM_PARAM_NAMES order broadcast against the state; the desired gap s*
-    is clamped at ≥ 0 (SPEC §3). Torch tensors. Under autograd it is one node with a
-    hand-written (twice differentiable) backward: it runs at every simulated step.
+    is clamped at ≥ 0 (an opening gap cannot ask for a negative one). Torch tensors. Under
+    autograd it is one node with a hand-written (twice differentiable) backward: it runs at
+    every simulated step.
     """
     if isinstance(params, torch.Tensor) and any(
         getattr(x, "requires_grad", False) for x in (spacing, speed, dv, params)

@@ -1,4 +1,4 @@
-"""Batched closed-loop car-following simulation (SPEC §3.1).
+"""Batched closed-loop car-following simulation: the evaluation that matters.
 
 The leader is replayed from data; the follower is integrated from the model's own
 accelerations, so the model sees its simulated states, not the observed ones.

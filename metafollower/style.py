@@ -1,4 +1,4 @@
-"""Driving-style analysis (SPEC §6, paper §"Driving Style Analysis").
+"""Driving-style analysis (the paper's section "Driving Style Analysis").
 
 Every sample is discretised by spacing (3 levels), acceleration (5) and relative speed (5) into
 one of the paper's 75 car-following modes. A driver's style is the distribution of their samples
@@ -317,7 +317,7 @@ def _signed_edges(values: np.ndarray, what: str) -> tuple[float, float, float, f
 
 
 def fit_thresholds(events: Iterable[Event]) -> Thresholds:
-    """Thresholds from gamma fits to the data, in the paper's manner (SPEC §6).
+    """Thresholds from gamma fits to the data, in the paper's manner.
 
     Signed quantities (acceleration, relative speed): a gamma per sign, fitted to the magnitudes;
     the inner boundary is its INNER_QUANTILE, the outer its OUTER_QUANTILE. Spacing: one gamma,

@@ -1,4 +1,4 @@
-"""The paper's comparison (SPEC §5) on real data: eight models, vehicle-held-out folds.
+"""The paper's comparison on real data: classical and learned models, vehicle-held-out folds.
 
 Every model sees the same support events of a test driver (its earliest third) and is scored
 on the same query events (the rest) by closed-loop spacing MSE.

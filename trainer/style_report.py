@@ -1,4 +1,5 @@
-"""`python -m trainer style`: driving-style figures and mode distributions (SPEC §6)."""
+"""`python -m trainer style`: driving-style figures and the distributions of the paper's 75
+car-following modes."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Driving style (SPEC §6): the 75-mode distribution of a driver's stored events."""
+"""Driving style: the 75-mode distribution of a driver's stored events."""
 
 from __future__ import annotations
 
