@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from metafollower.events import group_by_driver
-from metafollower.idm import IDMParams, equilibrium_gap
+from metafollower.idm import equilibrium_gap
 from metafollower.inference import Weights, settle
 from metafollower.personalize import personalize
 from metafollower.synthetic import generate, identification_drivers
@@ -147,6 +147,3 @@ def markdown(result: dict[str, Any], command: str) -> str:
             f"{'yes' if r['activated'] else 'no'} |"
         )
     return "\n".join(lines) + "\n"
-
-
-__all__ = ["IDMParams", "IdentificationConfig", "markdown", "run_identification"]

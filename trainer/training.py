@@ -259,10 +259,7 @@ def meta_train(
     """
     rng = np.random.default_rng(seed)
     weights = list(model.parameters()) + (list(rates.parameters()) if rates is not None else [])
-    groups: list[dict[str, Any]] = [{"params": list(model.parameters()), "lr": config.meta_lr}]
-    if rates is not None:  # log-rates move on their own scale
-        groups.append({"params": list(rates.parameters()), "lr": config.rate_lr})
-    opt = torch.optim.Adam(groups)
+    opt = _outer_optimizer(model, rates, config)
     selection = _Selection(model, rates, validation, config)
     history = selection.history
     D = min(config.meta_batch, len(tasks))
@@ -327,10 +324,7 @@ def meta_train_first_order(
     best weights are kept.
     """
     rng = np.random.default_rng(seed)
-    groups: list[dict[str, Any]] = [{"params": list(model.parameters()), "lr": config.meta_lr}]
-    if rates is not None:
-        groups.append({"params": list(rates.parameters()), "lr": config.rate_lr})
-    opt = torch.optim.Adam(groups)
+    opt = _outer_optimizer(model, rates, config)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(config.meta_iters, 1))
     names = [n for n, _ in model.named_parameters()]
     adapted = set(adapted_names(model, config.adapt.scope))
@@ -390,6 +384,16 @@ def personalized_validation(
         result = model.bind(to_numpy(outcome.params)).run(task.query_np)
         scores.append(float(spacing_mse(result, task.query_np).mean()))
     return float(np.mean(scores))
+
+
+def _outer_optimizer(
+    model: CarFollower, rates: InnerRates | None, config: TrainConfig
+) -> torch.optim.Adam:
+    """Adam over the network and, with Meta-SGD, the log inner rates (on their own scale)."""
+    groups: list[dict[str, Any]] = [{"params": list(model.parameters()), "lr": config.meta_lr}]
+    if rates is not None:
+        groups.append({"params": list(rates.parameters()), "lr": config.rate_lr})
+    return torch.optim.Adam(groups)
 
 
 class _Selection:
