@@ -162,17 +162,17 @@ def compute_adaptation(
     that finishes the job (service.jobs), so that a job run twice after a worker's death
     stores it once."""
     with state.db.reading() as s:
-        driver = s.get(store.Driver, driver_pk)
-        if driver is None:
+        if s.get(store.Driver, driver_pk) is None:
             raise not_found(f"driver {driver_id!r}")
-        events = store.load_events(s, driver=driver)
         previous = store.active_adaptation(s, driver_pk=driver_pk, version=model.version)
-    if not events:
-        raise Problem(409, f"driver {driver_id!r} has no stored events to adapt on")
     try:
         with metrics.ADAPT_SECONDS.time():
-            return state.adapter.run(
-                model, events, previous.delta if previous is not None else None, steps
+            out = state.adapter.run_stored(
+                state.db,
+                model,
+                driver_pk=driver_pk,
+                previous=previous.delta if previous is not None else None,
+                steps=steps,
             )
     except NotAdaptable as e:
         metrics.ADAPT_FAILURES.inc()
@@ -180,6 +180,9 @@ def compute_adaptation(
     except Exception:
         metrics.ADAPT_FAILURES.inc()
         raise
+    if out is None:
+        raise Problem(409, f"driver {driver_id!r} has no stored events to adapt on")
+    return out
 
 
 def store_adaptation(

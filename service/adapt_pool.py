@@ -7,9 +7,11 @@ ticks came more than 250 ms late and a prediction's p50 went from 82 ms to 225 m
 (reports/reliability.md, "where the time goes"). In a separate process an adaptation competes
 for a core, not for the serving process's GIL; `adapt_processes` bounds how many run at once.
 
-The worker loads the artifact from its path (verified again, cached per version) and returns
-plain data (`PackedOutcome`: the record and the packed delta), no tensors across the process
-border.
+The worker loads the artifact from its path (verified again, cached per version) and reads
+the driver's events from the database itself: loading and unpickling a driver's events cost
+the serving process CPU (and so its event loop the GIL) for every adaptation, which put a
+prediction's p99 above 50 ms under mixed load. It returns plain data (`PackedOutcome`: the
+record and the packed delta), no tensors across the process border.
 """
 
 from __future__ import annotations
@@ -20,11 +22,16 @@ import threading
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
+from sqlalchemy import make_url
+
 from metafollower.events import Event
+from service import store
+from service.db import Database
 from service.deltas import PackedOutcome, weights_with_delta
 from service.registry import ActiveModel, configure_torch
 
 _MODELS: dict[str, ActiveModel] = {}  # in a worker: the artifact it adapts for
+_DATABASES: dict[str, Database] = {}  # in a worker: where it reads events from
 
 
 def _init_worker(threads: int, nice: int) -> None:
@@ -45,9 +52,14 @@ def adapt_plain(
     return PackedOutcome.of(model.adapter.personalize(events, current, steps))
 
 
-def _adapt_in_worker(
-    path: str, version: str, events: list[Event], previous: bytes | None, steps: int | None
-) -> PackedOutcome:
+def stored_events(db: Database, *, driver_pk: int) -> list[Event]:
+    """The driver's stored events (none when the driver is gone)."""
+    with db.reading() as s:
+        driver = s.get(store.Driver, driver_pk)
+        return store.load_events(s, driver=driver) if driver is not None else []
+
+
+def _worker_model(path: str, version: str) -> ActiveModel:
     model = _MODELS.get(version)
     if model is None:
         model = ActiveModel.load(path)
@@ -55,7 +67,23 @@ def _adapt_in_worker(
             raise RuntimeError(f"{path} now holds {model.version}, not {version}")
         _MODELS.clear()
         _MODELS[version] = model
-    return adapt_plain(model, events, previous, steps)
+    return model
+
+
+def _adapt_stored_in_worker(
+    path: str,
+    version: str,
+    database_url: str,
+    driver_pk: int,
+    previous: bytes | None,
+    steps: int | None,
+) -> PackedOutcome | None:
+    model = _worker_model(path, version)
+    db = _DATABASES.get(database_url)
+    if db is None:
+        db = _DATABASES[database_url] = Database(database_url)
+    events = stored_events(db, driver_pk=driver_pk)
+    return adapt_plain(model, events, previous, steps) if events else None
 
 
 class AdaptPool:
@@ -84,14 +112,24 @@ class AdaptPool:
             for _ in range(self.processes):
                 pool.submit(_ready)
 
-    def run(
-        self, model: ActiveModel, events: list[Event], previous: bytes | None, steps: int | None
-    ) -> PackedOutcome:
-        if self.processes <= 0:
-            return adapt_plain(model, events, previous, steps)
-        args = (str(model.artifact.path), model.version, events, previous, steps)
+    def run_stored(
+        self,
+        db: Database,
+        model: ActiveModel,
+        *,
+        driver_pk: int,
+        previous: bytes | None,
+        steps: int | None,
+    ) -> PackedOutcome | None:
+        """Adapt on the driver's stored events (None: it has none). An in-memory database
+        cannot be read from another process: there the calling thread adapts."""
+        if self.processes <= 0 or make_url(db.url).database in (None, "", ":memory:"):
+            events = stored_events(db, driver_pk=driver_pk)
+            return adapt_plain(model, events, previous, steps) if events else None
+        path = str(model.artifact.path)
+        args = (path, model.version, db.url, driver_pk, previous, steps)
         try:
-            return self._executor().submit(_adapt_in_worker, *args).result()
+            return self._executor().submit(_adapt_stored_in_worker, *args).result()
         except BrokenProcessPool:  # a worker died (killed, out of memory): start afresh
             with self._lock:
                 self._pool = None

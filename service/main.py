@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import gc
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -27,6 +28,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.mf = build_state(settings)
+        # What start-up built (torch, the model, the ORM: about 400,000 objects) lives as long
+        # as the process: out of the collector's sight, a full collection no longer walks it.
+        # Each such walk took about 300 ms with the GIL held, a stall of every request.
+        gc.collect()
+        gc.freeze()
         lag = asyncio.create_task(metrics.watch_event_loop())
         try:
             yield

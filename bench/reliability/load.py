@@ -5,13 +5,13 @@ acknowledged upload is stored."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import random
 import subprocess
 import sys
 import time
-from collections.abc import Callable
 from typing import Any
 
 import httpx
@@ -143,34 +143,32 @@ def run(
     acked: list[tuple[str, str]] = []
     names = [name for name, _ in mix]
     weights = [w for _, w in mix]
+    deadline = float("inf")  # set once the clients are open
 
-    async def client(i: int) -> None:
-        url = urls[i % len(urls)]
-        limits = httpx.Limits(max_connections=1, max_keepalive_connections=1)
-        async with httpx.AsyncClient(base_url=url, headers=A, timeout=120, limits=limits) as c:
-            n = 0
-            while time.perf_counter() < deadline:
-                op = rng.choices(names, weights)[0]
-                driver = f"load{rng.randrange(drivers)}"
-                if op == "predict":
-                    path, body = f"/v1/drivers/{driver}/predict", probe
-                elif op == "upload":
-                    event_id = f"{tag}c{i}-{n}"
-                    path = f"/v1/drivers/{driver}/events"
-                    body = {"events": [event_json(upload_ev, event_id)]}
-                else:
-                    path, body = f"/v1/drivers/{driver}/adapt", {"wait": True}
-                t0 = time.perf_counter()
-                try:
-                    r = await c.post(path, json=body)
-                except httpx.HTTPError as e:
-                    errors.append(f"{op}: {type(e).__name__}")
-                    continue
-                latencies[op].append(time.perf_counter() - t0)
-                statuses[op][r.status_code] = statuses[op].get(r.status_code, 0) + 1
-                if op == "upload" and r.status_code == 201:
-                    acked.append((driver, event_id))
-                n += 1
+    async def client(i: int, c: httpx.AsyncClient) -> None:
+        n = 0
+        while time.perf_counter() < deadline:
+            op = rng.choices(names, weights)[0]
+            driver = f"load{rng.randrange(drivers)}"
+            if op == "predict":
+                path, body = f"/v1/drivers/{driver}/predict", probe
+            elif op == "upload":
+                event_id = f"{tag}c{i}-{n}"
+                path = f"/v1/drivers/{driver}/events"
+                body = {"events": [event_json(upload_ev, event_id)]}
+            else:
+                path, body = f"/v1/drivers/{driver}/adapt", {"wait": True}
+            t0 = time.perf_counter()
+            try:
+                r = await c.post(path, json=body)
+            except httpx.HTTPError as e:
+                errors.append(f"{op}: {type(e).__name__}")
+                continue
+            latencies[op].append(time.perf_counter() - t0)
+            statuses[op][r.status_code] = statuses[op].get(r.status_code, 0) + 1
+            if op == "upload" and r.status_code == 201:
+                acked.append((driver, event_id))
+            n += 1
 
     client_lag: list[float] = []  # how late the load generator's own 100 ms timer fires
 
@@ -181,7 +179,27 @@ def run(
             client_lag.append(time.perf_counter() - t0 - 0.1)
 
     async def everything() -> None:
-        await asyncio.gather(_gather(client, clients), watch())
+        nonlocal deadline
+        # Clients are opened before the clock starts: building an httpx client loads the CA
+        # bundle (about 36 ms each here), and 32 of them built inside the timed window stalled
+        # this process's loop for over a second, which the first requests counted as latency.
+        tls = httpx.create_ssl_context()
+        limits = httpx.Limits(max_connections=1, max_keepalive_connections=1)
+        async with contextlib.AsyncExitStack() as stack:
+            pool = [
+                await stack.enter_async_context(
+                    httpx.AsyncClient(
+                        base_url=urls[i % len(urls)],
+                        headers=A,
+                        timeout=120,
+                        limits=limits,
+                        verify=tls,
+                    )
+                )
+                for i in range(clients)
+            ]
+            deadline = time.perf_counter() + seconds
+            await asyncio.gather(*(client(i, c) for i, c in enumerate(pool)), watch())
 
     # A bystander: a process of its own (its own session) that only sleeps 10 ms at a time
     # and notes how late it wakes: stalls of the whole machine show there too.
@@ -195,10 +213,8 @@ def run(
     cpu_before = {u: server_cpu(u) for u in urls}
     own_before = os.times()
     load_before = os.getloadavg()
-    started = time.perf_counter()
-    deadline = started + seconds
     asyncio.run(everything())
-    wall = time.perf_counter() - started
+    wall = time.perf_counter() - (deadline - seconds)  # the timed window only
     lag = _lag(lag_before, loop_lag_buckets(urls[0]))
     bystander = json.loads(bystander_proc.communicate(timeout=seconds + 60)[0] or "{}")
     own = os.times()
@@ -233,7 +249,3 @@ def run(
         "server_side": {op: server_side(urls[0], op) for op in names},
         "acked_uploads": acked,
     }
-
-
-async def _gather(client: Callable[[int], Any], n: int) -> None:
-    await asyncio.gather(*(client(i) for i in range(n)))
