@@ -293,6 +293,16 @@ def run(
 ) -> dict[str, Any]:
     work.mkdir(parents=True, exist_ok=True)
     plan = {
+        # Load first: its latencies are the figures the rest of the run (servers still
+        # winding down, PostgreSQL databases being dropped) would disturb.
+        "load": lambda: section_load(
+            work,
+            clients=8 if quick else 32,
+            seconds=5 if quick else 60,
+            seed=seed,
+            postgres=not quick,
+            compare=not quick,
+        ),
         "fuzz": lambda: section_fuzz(work, examples=5 if quick else 30, seed=seed),
         "security": lambda: section_security(work, seed=seed, postgres=not quick),
         "artifacts": lambda: section_artifacts(
@@ -311,14 +321,6 @@ def run(
             cost_n=50 if quick else 500,
             seed=seed,
             postgres=not quick,
-        ),
-        "load": lambda: section_load(
-            work,
-            clients=8 if quick else 32,
-            seconds=5 if quick else 60,
-            seed=seed,
-            postgres=not quick,
-            compare=not quick,
         ),
         "bodies": lambda: section_bodies(work, big_mb=20 if quick else 60),
     }
