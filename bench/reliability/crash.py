@@ -32,12 +32,19 @@ def _until_killed(
     *,
     threads: int,
     after: tuple[float, float],
+    first_ack: threading.Event | None = None,
 ) -> float:
-    """Run `work` in threads, SIGKILL the server after a random delay, join the threads."""
+    """Run `work` in threads, SIGKILL the server after a random delay, join the threads.
+
+    With `first_ack`, the delay counts from the first acknowledged write (at most 60 s
+    wait): on a loaded machine the writers' first requests can take longer than the delay,
+    and a kill before any acknowledgement tests nothing."""
     stop = threading.Event()
     pool = [threading.Thread(target=work, args=(stop,), daemon=True) for _ in range(threads)]
     for t in pool:
         t.start()
+    if first_ack is not None:
+        first_ack.wait(timeout=60)
     delay = rng.uniform(*after)
     time.sleep(delay)
     server.kill()
@@ -58,8 +65,11 @@ def uploads(work: Path, db: Store, *, kills: int, seed: int) -> dict[str, Any]:
     server.start()
     counter = iter(range(10**9))
     for k in range(kills):
+        first_ack = threading.Event()
 
-        def writer(stop: threading.Event, k: int = k) -> None:
+        def writer(
+            stop: threading.Event, k: int = k, first_ack: threading.Event = first_ack
+        ) -> None:
             w = next(counter)
             driver = f"w{w}"
             with httpx.Client(base_url=server.url, headers=A, timeout=10) as c:
@@ -73,11 +83,14 @@ def uploads(work: Path, db: Store, *, kills: int, seed: int) -> dict[str, Any]:
                         if r.status_code == 201:
                             with lock:
                                 acked.update((driver, e) for e in ids)
+                            first_ack.set()
                         i += 1
                 except httpx.TransportError:
                     return
 
-        delay = _until_killed(server, rng, writer, threads=16, after=(0.5, 2.0))
+        delay = _until_killed(
+            server, rng, writer, threads=16, after=(0.5, 2.0), first_ack=first_ack
+        )
         restarts.append(server.start())
         checks = db.checks()
         lost = len(acked - db.event_ids())
