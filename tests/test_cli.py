@@ -162,3 +162,21 @@ def test_second_order_meta_training_writes_an_artifact_too(tmp_path, synthetic_c
     training = load_artifact(out).manifest.training
     assert training["config"]["first_order"] is False
     assert training["meta_validation"][0][0] == 0
+
+
+def test_train_reads_its_options_from_a_config_file(tmp_path, synthetic_csv) -> None:
+    """`train --config FILE` (how the service starts a training job): the file's options,
+    overridden by the command line; an unknown key is refused by name."""
+    out = tmp_path / "from-config"
+    config = tmp_path / "train.json"
+    options = {"events": str(synthetic_csv), "out": str(out), "quick": True, "inner_steps": 4}
+    options |= {"pretrain_iters": 3, "meta_iters": 2, "hidden": 8, "seed": 1}
+    config.write_text(json.dumps(options))
+    assert main(["train", "--config", str(config), "--inner-steps", "2"]) == 0
+    art = load_artifact(out)
+    assert art.adapt_config.steps == 2  # the command line wins
+    assert art.config.hidden == 8 and art.manifest.training["seed"] == 1
+    config.write_text(json.dumps({**options, "meta_iterations": 5}))
+    with pytest.raises(SystemExit) as refused:
+        main(["train", "--config", str(config)])
+    assert refused.value.code == 2

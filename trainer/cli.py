@@ -107,8 +107,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
 
     p = sub.add_parser("train", help="meta-train the artifact the service loads")
+    p.add_argument(
+        "--config",
+        metavar="FILE",
+        help='a JSON object of this command\'s options by name (e.g. {"events": …, "out": '
+        '…, "meta_iters": 300}); options given on the command line win. How the service '
+        "starts a training job.",
+    )
     p.add_argument("--events", help="canonical events file (default: synthetic drivers, --seed)")
-    p.add_argument("--out", required=True, help="artifact directory to write")
+    p.add_argument("--out", help="artifact directory to write (required)")
     p.add_argument("--kind", choices=["lstm_idm", "lstm"], default="lstm_idm")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--quick", action="store_true", help="few iterations (smoke runs)")
@@ -521,8 +528,33 @@ COMMANDS = {
 }
 
 
+def _with_config(parser: argparse.ArgumentParser, argv: Sequence[str] | None):
+    """`train --config FILE`: the file's options fill those left at their defaults on the
+    command line (which wins). Unknown keys are an error naming the key."""
+    args = parser.parse_args(argv)
+    if args.command != "train" or not args.config:
+        return args
+    try:
+        options = json.loads(Path(args.config).read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        parser.error(f"--config {args.config}: {e}")
+    if not isinstance(options, dict):
+        parser.error(f"--config {args.config}: not a JSON object")
+    defaults = vars(parser.parse_args(["train"]))
+    unknown = sorted(set(options) - (set(defaults) - {"command", "config"}))
+    if unknown:
+        parser.error(f"--config {args.config}: unknown option {unknown[0]!r}")
+    for name, value in options.items():
+        if getattr(args, name) == defaults[name]:
+            setattr(args, name, value)
+    return args
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = _with_config(parser, argv)
+    if args.command == "train" and not args.out:
+        parser.error("train: --out is required (on the command line or in --config)")
     import torch
 
     # The rollouts are small sequential ops: threads add contention, not speed.
