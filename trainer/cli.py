@@ -235,10 +235,10 @@ def cmd_train(args: argparse.Namespace) -> None:
 
     from metafollower.artifact import DataSummary, save_artifact
     from metafollower.synthetic import generate
-    from trainer.evaluate import QUICK, EvalConfig
+    from trainer.evaluate import preset
     from trainer.training import train_network
 
-    base = QUICK if args.quick else EvalConfig()
+    base = preset(quick=args.quick)
     tc = _train_config(args, base.train)
     share = _task_share(args, tc)
     if args.events:
@@ -349,15 +349,14 @@ def _task_share(args: argparse.Namespace, tc):
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from trainer.evaluate import (
         MODEL_NAMES,
-        QUICK,
-        EvalConfig,
         Split,
+        preset,
         run_evaluation,
         seeded_vehicle_folds,
     )
     from trainer.report import code_version, machine, write_report
 
-    base = QUICK if args.quick else EvalConfig()
+    base = preset(quick=args.quick)
     tc = _train_config(args, base.train)
     from dataclasses import replace
 
@@ -444,11 +443,11 @@ def cmd_subset(args: argparse.Namespace) -> None:
 
 
 def cmd_identify(args: argparse.Namespace) -> None:
-    from trainer.evaluate import QUICK, EvalConfig
+    from trainer.evaluate import preset
     from trainer.identification import IdentificationConfig, markdown, run_identification
     from trainer.report import code_version
 
-    base = QUICK if args.quick else EvalConfig()
+    base = preset(quick=args.quick)
     config = IdentificationConfig(
         train_drivers=args.train_drivers,
         test_drivers=args.test_drivers,

@@ -114,6 +114,11 @@ QUICK = EvalConfig(
 )
 
 
+def preset(*, quick: bool) -> EvalConfig:
+    """The two training presets every command starts from: the full settings, or `--quick`."""
+    return QUICK if quick else EvalConfig()
+
+
 @dataclass
 class Split:
     """One train/test partition of the drivers (a fold, or a transfer between two files).
