@@ -42,19 +42,20 @@ TEMPLATES = 500
 def populate(url: str, drivers: int, events: int, seed: int) -> dict[str, Any]:
     """N drivers of fleet 'default', `events` stored events each (bulk, as the API stores them)."""
     from metafollower.synthetic import generate
-    from service import store
     from service.db import Database
+    from service.drivers.queries import ensure_fleets
+    from service.events.queries import prepare_event
     from service.orm import Driver, StoredEvent
 
     db = Database(url)
     with db.writing() as s:
-        fleet_id = store.ensure_fleets(s, ["default"])["default"]
+        fleet_id = ensure_fleets(s, ["default"])["default"]
     t0 = time.perf_counter()
     templates = generate(
         drivers=min(drivers, TEMPLATES), events_per_driver=events, seed=seed, seconds=15.0
     )
     prepared = [
-        store.prepare_event(
+        prepare_event(
             event_id=e.event_id,
             dt=e.dt,
             spacing=e.spacing.tolist(),
@@ -162,11 +163,12 @@ class Workers:
 
 def readapt_run(state: Any, artifact: Path, poll_s: float) -> dict[str, Any]:
     """Switch to `artifact` with a fleet re-adaptation; follow it to the end."""
-    from service import actions, fleet
+    from service.jobs import fleet
+    from service.models.service import activate_model, register_model
     from service.orm import Job
 
-    version = actions.register_model(state, path=str(artifact))["version"]
-    actions.activate_model(state, version=version, readapt=True)
+    version = register_model(state, path=str(artifact)).version
+    activate_model(state, version=version, readapt=True)
     job_id = state.jobs.submit(kind="readapt", fleet_id=None, params={"model_version": version})
     curve = []
     t0 = time.monotonic()
@@ -191,8 +193,9 @@ def readapt_run(state: Any, artifact: Path, poll_s: float) -> dict[str, Any]:
 
 def check_cost(url: str, drivers: int, version: str, fallback: str, n: int) -> dict[str, Any]:
     """The strict per-request lookup: the plain one, and the one with a fallback version."""
-    from service import fleet, store
+    from service.adaptations.queries import active_adaptation_id
     from service.db import Database
+    from service.jobs import fleet
 
     db = Database(url)
     rng = np.random.default_rng(0)
@@ -203,7 +206,7 @@ def check_cost(url: str, drivers: int, version: str, fallback: str, n: int) -> d
         for label, fn in (
             (
                 "plain",
-                lambda d: store.active_adaptation_id(
+                lambda d: active_adaptation_id(
                     conn, fleet_id=fleet_id, driver_id=d, version=version
                 ),
             ),

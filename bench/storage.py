@@ -15,10 +15,12 @@ from bench.common import ROOT, rss_bytes, server
 from metafollower.adapt import adapted_names
 from metafollower.artifact import load_artifact
 from metafollower.synthetic import generate
-from service import store
+from service.adaptations.deltas import pack_delta
 from service.config import DEFAULT_ARTIFACT
 from service.db import Database, upgrade
-from service.deltas import pack_delta
+from service.drivers.queries import ensure_fleets, upsert_driver
+from service.events.queries import prepare_event
+from service.events.service import add_events
 from service.orm import Adaptation, Driver
 
 EXAMPLES = ROOT / "examples"
@@ -37,15 +39,13 @@ def run(*, work: Path, drivers: int, quick: bool) -> dict[str, Any]:
     upgrade(url)
     db = Database(url)
     with db.writing() as s:
-        fleet_id = store.ensure_fleets(s, ["default"])["default"]
+        fleet_id = ensure_fleets(s, ["default"])["default"]
     empty_size = db_path.stat().st_size
     events = generate(drivers=1, events_per_driver=200, seed=3)
     with db.writing() as s:
-        driver, _ = store.upsert_driver(
-            s, fleet_id=fleet_id, driver_id="events-only", metadata=None
-        )
+        driver, _ = upsert_driver(s, fleet_id=fleet_id, driver_id="events-only", metadata=None)
         prepared = [
-            store.prepare_event(
+            prepare_event(
                 event_id=e.event_id,
                 dt=e.dt,
                 spacing=e.spacing.tolist(),
@@ -55,7 +55,7 @@ def run(*, work: Path, drivers: int, quick: bool) -> dict[str, Any]:
             )
             for e in events
         ]
-        store.add_events(s, driver=driver, events=prepared)
+        add_events(s, driver=driver, events=prepared)
     db.engine.dispose()
     _checkpoint(db_path)
     per_event = (db_path.stat().st_size - empty_size) / len(events)

@@ -59,6 +59,10 @@ def _simulate(params, leader, s_init, v_init, lengths, dt, emergency):  # pragma
     return out_s, out_v
 
 
+class NotFittable(ValueError):
+    """No manoeuvre of the profile can be fitted: nothing an IDM could match."""
+
+
 @dataclass
 class Targets:
     names: list[str]
@@ -80,7 +84,7 @@ def targets(profile: ModelProfile) -> Targets:
         if not name.startswith(NOT_FITTED) and not tr.collided and _moved(name, tr)
     ]
     if not chosen:
-        raise ValueError("no manoeuvre of the profile can be fitted (all collided or stuck)")
+        raise NotFittable("no manoeuvre of the profile can be fitted (all collided or stuck)")
     N = max(len(tr.spacing) for _, tr in chosen)
     M = len(chosen)
     leader, spacing, speed = np.zeros((M, N)), np.zeros((M, N)), np.zeros((M, N))

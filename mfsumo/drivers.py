@@ -66,9 +66,10 @@ def adapted_weights(artifact: Artifact, events: list[Event]) -> tuple[Weights | 
 def weights_from_db(artifact: Artifact, db_url: str, maps: list[DriverMap]) -> dict[str, Weights]:
     """Each map's weights: the driver's active delta for this artifact, applied (the service's
     own query); a driver without one, or `population`, gets the meta-initialisation."""
-    from service import store
+    from service.adaptations.deltas import weights_with_delta
+    from service.adaptations.queries import active_adaptation_id, delta_bytes
     from service.db import Database
-    from service.deltas import weights_with_delta
+    from service.drivers.queries import get_driver
     from service.orm import Fleet
     from service.registry import ActiveModel
 
@@ -85,13 +86,13 @@ def weights_from_db(artifact: Artifact, db_url: str, maps: list[DriverMap]) -> d
                 fleet_id = s.query(Fleet.id).filter(Fleet.name == m.fleet).scalar()
                 if fleet_id is None:
                     raise ValueError(f"fleet {m.fleet!r} is not in {db_url}")
-                if store.get_driver(s, fleet_id=fleet_id, driver_id=m.driver) is None:
+                if get_driver(s, fleet_id=fleet_id, driver_id=m.driver) is None:
                     raise ValueError(f"driver {m.key!r} is not in {db_url}")
-                adaptation_id = store.active_adaptation_id(
+                adaptation_id = active_adaptation_id(
                     s, fleet_id=fleet_id, driver_id=m.driver, version=artifact.version
                 )
                 data = (
-                    store.delta_bytes(s, adaptation_id=adaptation_id)
+                    delta_bytes(s, adaptation_id=adaptation_id)
                     if adaptation_id is not None
                     else None
                 )

@@ -38,7 +38,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     if args.command == "worker":
         from service.config import get_settings
-        from service.worker import run
+        from service.jobs.worker import run
 
         return run(
             get_settings(),

@@ -54,8 +54,9 @@ class Settings(BaseSettings):
     cache_ttl_s: float = 30.0  # with "ttl": re-read the database after this long
     model_refresh_s: float = 10.0  # follow an activation made by another worker or instance
     job_workers: int = 1  # threads of the in-process worker (no broker)
-    # Durable jobs (service.jobs): unset, jobs run on an in-process worker over the jobs table;
-    # "amqp://user:pass@host:5672/vhost": on RabbitMQ, run by `metafollower-service worker`.
+    # Durable jobs (service.jobs.runner): unset, jobs run on an in-process worker over the
+    # jobs table; "amqp://user:pass@host:5672/vhost": on RabbitMQ, run by
+    # `metafollower-service worker`.
     broker_url: SecretStr | None = None
     queue_prefix: str = "metafollower"  # queue names: PREFIX.jobs, PREFIX.train
     job_retries: int = 3  # transient failures retried this often, then dead-lettered

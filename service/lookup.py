@@ -22,41 +22,24 @@ from typing import Any
 from sqlalchemy import Engine, bindparam, make_url, select
 from sqlalchemy.exc import DBAPIError
 
+from service.adaptations.queries import active_delta
 from service.db import SQLITE_BUSY_TIMEOUT_MS, Database
-from service.orm import Adaptation, Driver, RegisteredArtifact
+from service.drivers.queries import driver_pk
+from service.models.queries import active_artifact
+from service.orm import Adaptation, RegisteredArtifact
 
 
 def _statement() -> Any:
-    active_version = (
-        select(RegisteredArtifact.version)
-        .where(RegisteredArtifact.active.is_(True))
-        .order_by(RegisteredArtifact.id.desc())
-        .limit(1)
-        .scalar_subquery()
+    active_version = active_artifact(RegisteredArtifact.version).scalar_subquery()
+    driver = driver_pk(bindparam("fleet_id"), bindparam("driver_id"))
+    delta_id = active_delta(Adaptation.id, driver=driver, version=bindparam("version"))
+    return select(
+        active_version.label("active_version"), delta_id.scalar_subquery().label("adaptation_id")
     )
-    delta_id = (
-        select(Adaptation.id)
-        .join(Driver, Driver.id == Adaptation.driver_pk)
-        .where(
-            Driver.fleet_id == bindparam("fleet_id"),
-            Driver.external_id == bindparam("driver_id"),
-            Adaptation.artifact_version == bindparam("version"),
-            Adaptation.activated.is_(True),
-        )
-        .order_by(Adaptation.id.desc())
-        .limit(1)
-        .scalar_subquery()
-    )
-    return select(active_version.label("active_version"), delta_id.label("adaptation_id"))
 
 
 def _version_statement() -> Any:
-    return (
-        select(RegisteredArtifact.version)
-        .where(RegisteredArtifact.active.is_(True))
-        .order_by(RegisteredArtifact.id.desc())
-        .limit(1)
-    )
+    return active_artifact(RegisteredArtifact.version)
 
 
 def _delta_statement() -> Any:

@@ -13,9 +13,14 @@ from fastapi_offline import FastAPIOffline
 
 from metafollower import __version__
 from service import logs, metrics, openapi, problems
-from service.api import admin, drivers, health, jobs, models, profile, serving, style
+from service.adaptations import routes as adaptations
+from service.api import admin, health, profile, serving, style
 from service.config import Settings, get_settings
+from service.drivers import routes as drivers
+from service.events import routes as events
+from service.jobs import routes as jobs
 from service.middleware import BodyLimit, RequestMetrics
+from service.models import routes as models
 from service.startup import build_state
 
 log = structlog.get_logger("metafollower.service")
@@ -60,6 +65,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         health.router,
         models.router,
         drivers.router,
+        events.router,
+        adaptations.router,
         serving.router,
         style.router,
         profile.router,

@@ -111,7 +111,7 @@ class RegisteredArtifact(Base):
     active: Mapped[bool] = mapped_column(Boolean, default=False)
     registered: Mapped[datetime] = mapped_column(default=utcnow)
     # while a fleet re-adaptation runs after a switch to this version: the version whose
-    # deltas still serve the drivers not re-adapted yet (service.fleet)
+    # deltas still serve the drivers not re-adapted yet (service.jobs.fleet)
     fallback_version: Mapped[str | None] = mapped_column(String(128), nullable=True)
 
 

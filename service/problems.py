@@ -11,6 +11,8 @@ from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 
+from service.errors import Conflict, DomainError, Invalid, NotFound, Unavailable
+
 PROBLEM_JSON = "application/problem+json"
 log = structlog.get_logger("metafollower.service")
 
@@ -43,13 +45,22 @@ class Problem(Exception):
         self.status, self.detail, self.extra, self.headers = status, detail, extra or {}, headers
 
 
-def not_found(what: str) -> Problem:
-    return Problem(404, f"{what} not found")
+STATUS: dict[type[DomainError], int] = {
+    NotFound: 404,
+    Conflict: 409,
+    Invalid: 422,
+    Unavailable: 503,
+}
 
 
-def invalid(field: str, message: str) -> Problem:
-    """A 422 naming the field (dotted path with indices) like pydantic's own errors."""
-    return Problem(422, f"{field}: {message}", extra={"errors": [{"loc": field, "msg": message}]})
+def as_problem(error: DomainError) -> Problem:
+    """The one mapping of a domain error to its problem document (an Invalid naming a field
+    lists it in `errors`, like pydantic's own errors)."""
+    status = next(code for kind, code in STATUS.items() if isinstance(error, kind))
+    extra = None
+    if isinstance(error, Invalid) and error.field is not None:
+        extra = {"errors": [{"loc": error.field, "msg": error.message}]}
+    return Problem(status, error.detail, extra=extra)
 
 
 def problem_response(
@@ -103,6 +114,11 @@ def install(app: FastAPI) -> None:
     @app.exception_handler(Problem)
     async def _problem(request: Request, exc: Problem) -> JSONResponse:
         return problem_response(request, exc.status, exc.detail, exc.extra, exc.headers)
+
+    @app.exception_handler(DomainError)
+    async def _domain(request: Request, exc: DomainError) -> JSONResponse:
+        problem = as_problem(exc)
+        return problem_response(request, problem.status, problem.detail, problem.extra)
 
     @app.exception_handler(RequestValidationError)
     async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:

@@ -71,7 +71,7 @@ class DriverWeights:
     weights: Weights  # torch and NumPy forms, built once per cached driver
     personalized: bool
     adaptation_id: int | None = None  # the stored delta these weights came from
-    model: ActiveModel | None = None  # the fallback artifact they belong to (service.fleet)
+    model: ActiveModel | None = None  # the fallback artifact they belong to (service.jobs.fleet)
 
 
 class DriverCache:
@@ -127,7 +127,7 @@ class Registry:
     def __init__(self, cache: DriverCache):
         self.cache = cache
         self._active: ActiveModel | None = None
-        self._fallback: ActiveModel | None = None  # service.fleet: old deltas' model
+        self._fallback: ActiveModel | None = None  # service.jobs.fleet: old deltas' model
         self._lock = threading.RLock()
         self._loaded: OrderedDict[str, ActiveModel] = OrderedDict()
         self._refused: dict[str, float] = {}
@@ -140,7 +140,7 @@ class Registry:
     @property
     def fallback(self) -> ActiveModel | None:
         """During a fleet re-adaptation: the previous model, whose deltas still serve the
-        drivers not re-adapted yet (service.fleet)."""
+        drivers not re-adapted yet (service.jobs.fleet)."""
         return self._fallback
 
     def activate(self, model: ActiveModel, fallback: ActiveModel | None = None) -> None:

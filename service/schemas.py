@@ -128,8 +128,10 @@ class EventsAccepted(BaseModel):
 
 
 class EventSummary(BaseModel):
+    model_config = ConfigDict(from_attributes=True)  # read from its StoredEvent row
+
     event_id: str
-    samples: int
+    samples: int = Field(validation_alias="n_samples")
     dt: float
     accel_derived: bool
     created: datetime

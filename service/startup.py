@@ -9,13 +9,15 @@ import structlog
 
 from metafollower import kernel
 from metafollower.artifact import ArtifactError
-from service import fleet, store
-from service.actions import follow_model
-from service.adapt_pool import AdaptPool
+from service.adaptations.pool import AdaptPool
 from service.config import Settings
 from service.db import Database, migration_lock, upgrade
-from service.jobs import JobRunner
+from service.drivers.queries import ensure_fleets
+from service.jobs import fleet
+from service.jobs.runner import JobRunner
 from service.lookup import Lookup
+from service.models.queries import active_artifact_row, mark_active
+from service.models.service import follow_model, record_artifact
 from service.registry import ActiveModel, DriverCache, Registry, configure_torch
 from service.security import DEFAULT_FLEET, KeyRing, RateLimiter
 from service.state import AppState
@@ -32,7 +34,7 @@ def build_state(settings: Settings) -> AppState:
         if settings.auto_migrate:
             upgrade(settings.database_url, lock=False)
         with db.writing() as s:
-            fleet_ids = store.ensure_fleets(s, sorted(fleet_keys) or [DEFAULT_FLEET])
+            fleet_ids = ensure_fleets(s, sorted(fleet_keys) or [DEFAULT_FLEET])
         load_model(db, registry, settings)
     admin = settings.admin_key.get_secret_value() if settings.admin_key else None
     limiter = RateLimiter(settings.rate_limit, settings.rate_limit_storage, db)
@@ -70,8 +72,8 @@ def build_state(settings: Settings) -> AppState:
 
 class ModelWatcher(threading.Thread):
     """Follows the active model in the database every `every_s` seconds. Predictions and
-    rollouts read the active version themselves (actions.driver_weights); this keeps /readyz,
-    the uploads' and styles' checks of an idle worker current too."""
+    rollouts read the active version themselves (service.adaptations.service.driver_weights);
+    this keeps /readyz, the uploads' and styles' checks of an idle worker current too."""
 
     def __init__(self, db: Database, registry: Registry, every_s: float):
         super().__init__(name="model-watcher", daemon=True)
@@ -87,7 +89,7 @@ class ModelWatcher(threading.Thread):
 
     def check(self) -> None:
         with self.db.reading() as s:
-            row = store.active_artifact_row(s)
+            row = active_artifact_row(s)
             if row is None:
                 return
             version, path = row.version, row.path
@@ -110,12 +112,12 @@ def load_model(db: Database, registry: Registry, settings: Settings) -> None:
         registry.load_error = f"configured artifact refused: {e}"
     with db.writing() as s:
         if configured is not None:
-            store.register_artifact(
+            record_artifact(
                 s, manifest=configured.artifact.manifest, path=str(settings.artifact.resolve())
             )
-        active = store.active_artifact_row(s)
+        active = active_artifact_row(s)
         if active is None and configured is not None:
-            store.mark_active(s, version=configured.version)
+            mark_active(s, version=configured.version)
             active_path, active_version = str(settings.artifact.resolve()), configured.version
         elif active is not None:
             active_path, active_version = active.path, active.version

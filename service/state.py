@@ -5,10 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from service.adapt_pool import AdaptPool
+from service.adaptations.pool import AdaptPool
 from service.config import Settings
 from service.db import Database
-from service.jobs import JobRunner
+from service.jobs.runner import JobRunner
 from service.lookup import Lookup
 from service.registry import Registry, StyleCache
 from service.security import KeyRing

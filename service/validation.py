@@ -7,10 +7,10 @@ import math
 import numpy as np
 
 from service.config import Settings
-from service.problems import invalid
+from service.errors import invalid
+from service.events.queries import PreparedEvent
 from service.registry import ActiveModel
 from service.schemas import MAX_ACCEL_STORED, EventIn, History, RolloutIn
-from service.store import PreparedEvent
 
 
 def check_dt(dt: float, model: ActiveModel, field: str) -> None:

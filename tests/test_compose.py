@@ -13,7 +13,7 @@ import yaml
 
 from service.cli import build_parser
 from service.config import Settings
-from service.queue import JOB_TIME_LIMIT_MS, TRAIN_TIME_LIMIT_MS
+from service.jobs.queue import JOB_TIME_LIMIT_MS, TRAIN_TIME_LIMIT_MS
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
-from service import fleet, store
+from service.adaptations.queries import active_adaptation_id
 from service.db import Database, upgrade
+from service.drivers.queries import ensure_fleets
+from service.jobs import fleet
 from service.orm import Adaptation, Driver
 
 
@@ -31,7 +33,7 @@ def test_the_new_versions_rows_decide_else_the_fallbacks_active_delta(db_url: st
     upgrade(db_url)
     db = Database(db_url)
     with db.writing() as s:
-        fid = store.ensure_fleets(s, ["f"])["f"]
+        fid = ensure_fleets(s, ["f"])["f"]
         pks = {}
         for name in ("none", "old", "old-refused", "refused-new", "new", "new-then-refused"):
             d = Driver(fleet_id=fid, external_id=name, meta={})
@@ -63,7 +65,5 @@ def test_the_new_versions_rows_decide_else_the_fallbacks_active_delta(db_url: st
             )
             assert got == want, name
         # without a fallback the plain lookup agrees on the new version's deltas
-        assert store.active_adaptation_id(conn, fleet_id=fid, driver_id="new", version="v2") == (
-            new_id
-        )
+        assert active_adaptation_id(conn, fleet_id=fid, driver_id="new", version="v2") == (new_id)
     db.dispose()

@@ -463,7 +463,7 @@ def test_exported_driver_ids_do_not_collide(db_url, artifact_dir, tmp_path) -> N
     from service_fixtures import make_settings
 
     from metafollower.events import group_by_driver, read_events
-    from service import actions
+    from service.events.service import export_events
     from service.main import create_app
 
     keys = {"x.y": "key-xy-0123456789abcdef", "x": "key-x-0123456789abcdef"}
@@ -475,5 +475,5 @@ def test_exported_driver_ids_do_not_collide(db_url, artifact_dir, tmp_path) -> N
         for fleet, driver in (("x.y", "z"), ("x", "y.z")):
             _create(c, driver, {"X-API-Key": keys[fleet]}, n=2)
         path = tmp_path / "export.csv"
-        assert actions.export_events(app.state.mf, fleet_id=None, path=path) == 4
+        assert export_events(app.state.mf, fleet_id=None, path=path) == 4
     assert sorted(group_by_driver(read_events(path))) == ["x.y/z", "x/y.z"]

@@ -296,8 +296,9 @@ def test_openapi_declares_problem_documents_and_error_answers(sqlite_client: Tes
 
 def test_deletion_and_activation_reach_another_instance_at_once(db_url, artifact_dir, tmp_path):
     """Two app instances on one database (as two workers): no cache TTL to wait for."""
-    from service import store
-    from service.deltas import pack_delta
+    from service.adaptations.deltas import pack_delta
+    from service.drivers.queries import get_driver
+    from service.orm import Adaptation
 
     settings_ = make_settings(db_url, artifact_dir, tmp_path, cache_ttl_s=3600)
     ev = driver_events(1)[0]
@@ -312,9 +313,9 @@ def test_deletion_and_activation_reach_another_instance_at_once(db_url, artifact
         delta = {n: torch.full_like(p, 0.01) for n, p in model.meta_init.items()}
         data, digest = pack_delta(delta)
         with state.db.writing() as s:
-            driver = store.get_driver(s, fleet_id=state.keys.fleet_id("fleet-a"), driver_id="dana")
+            driver = get_driver(s, fleet_id=state.keys.fleet_id("fleet-a"), driver_id="dana")
             s.add(
-                store.Adaptation(
+                Adaptation(
                     driver_pk=driver.id,
                     artifact_version=model.version,
                     delta=data,
@@ -562,9 +563,9 @@ def test_apps_starting_together_on_a_fresh_database_all_start(
     try:
         assert all(s.registry.active is not None for s in states)
         with states[0].db.reading() as s:
-            from service import store
+            from service.models.queries import artifact_rows
 
-            assert len(store.artifact_rows(s)) == 1
+            assert len(artifact_rows(s)) == 1
     finally:
         for st_ in states:
             if st_.watcher is not None:

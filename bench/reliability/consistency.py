@@ -158,7 +158,7 @@ def lookup_cost(url: str, *, n: int) -> dict[str, Any]:
     with an active delta): the one statement every prediction runs (active model version +
     the driver's delta id), the version alone, and the former ORM-built delta-id query."""
     from bench.reliability.common import Store
-    from service import store
+    from service.adaptations.queries import active_adaptation_id
     from service.db import Database
     from service.lookup import Lookup
 
@@ -175,7 +175,7 @@ def lookup_cost(url: str, *, n: int) -> dict[str, Any]:
 
     def former() -> int | None:
         with db.engine.connect() as conn:
-            return store.active_adaptation_id(
+            return active_adaptation_id(
                 conn, fleet_id=fleet_id, driver_id=driver_id, version=version
             )
 

@@ -5,12 +5,10 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Response, status
-from sqlalchemy import select
 
-from service import actions, fleet
-from service.api.jobs import job_out
 from service.deps import AdminDep, StateDep
-from service.orm import Job
+from service.jobs import service as jobs
+from service.models import service as models
 from service.schemas import (
     ActivateIn,
     ActivationOut,
@@ -25,10 +23,12 @@ router = APIRouter(prefix="/v1/admin", tags=["admin"])
 
 
 @router.post("/models", response_model=ModelOut, status_code=201)
-def register(body: RegisterModelIn, state: StateDep, _admin: AdminDep, response: Response) -> dict:
+def register(
+    body: RegisterModelIn, state: StateDep, _admin: AdminDep, response: Response
+) -> ModelOut:
     """Register an artifact directory by path (fully verified first)."""
-    out = actions.register_model(state, path=body.path)
-    if out["active"]:
+    out = models.register_model(state, path=body.path)
+    if out.active:
         response.status_code = status.HTTP_200_OK
     return out
 
@@ -39,37 +39,24 @@ def activate(
 ) -> ActivationOut:
     """Serve this version from now on; deltas of other versions stop being used."""
     readapt = body is not None and body.readapt
-    active = actions.activate_model(state, version=version, readapt=readapt)
-    job = None
-    if readapt:
-        job_id = state.jobs.submit(kind="readapt", fleet_id=None, params={"model_version": version})
-        job = JobAccepted(job_id=job_id, status="pending")
-    return ActivationOut(active=ModelOut(**active), readapt_job=job)
+    active = models.activate_model(state, version=version, readapt=readapt)
+    job = jobs.submit_readapt(state, version=version) if readapt else None
+    return ActivationOut(active=active, readapt_job=job)
 
 
 @router.post("/readapt", response_model=JobAccepted, status_code=202)
 def readapt(state: StateDep, _admin: AdminDep) -> JobAccepted:
     """Re-adapt every driver with stored events for the active model (fleet job: progress at
     /v1/admin/jobs/{id})."""
-    version = actions.active_model(state).version
-    job_id = state.jobs.submit(kind="readapt", fleet_id=None, params={"model_version": version})
-    return JobAccepted(job_id=job_id, status="pending")
+    return jobs.submit_readapt(state)
 
 
 @router.post("/retrain", response_model=JobAccepted, status_code=202)
 def retrain(body: RetrainIn, state: StateDep, _admin: AdminDep, response: Response) -> JobAccepted:
     """Train a new artifact on the stored events (plus a base file) in a trainer process."""
-    fleet_id = None
-    if body.fleet is not None:
-        from service.problems import Problem
-
-        fleet_id = state.keys.fleet_id(body.fleet)
-        if fleet_id is None:
-            raise Problem(404, f"fleet {body.fleet!r} not found")
-    params = {**body.model_dump(), "fleet_id": fleet_id}
-    job_id = state.jobs.submit(kind="retrain", fleet_id=None, params=params)
-    response.headers["Location"] = f"/v1/admin/jobs/{job_id}"
-    return JobAccepted(job_id=job_id, status="pending")
+    job = jobs.submit_retrain(state, body=body)
+    response.headers["Location"] = f"/v1/admin/jobs/{job.job_id}"
+    return job
 
 
 @router.get("/jobs", response_model=list[JobOut])
@@ -77,18 +64,9 @@ def list_jobs(
     state: StateDep, _admin: AdminDep, limit: Annotated[int, Query(ge=1, le=1000)] = 100
 ) -> list[JobOut]:
     """The newest jobs of every fleet."""
-    with state.db.reading() as s:
-        return [
-            job_out(j) for j in s.scalars(select(Job).order_by(Job.created.desc()).limit(limit))
-        ]
+    return jobs.list_jobs(state, limit=limit)
 
 
 @router.get("/jobs/{job_id}", response_model=JobOut)
 def get_job(job_id: str, state: StateDep, _admin: AdminDep) -> JobOut:
-    from service.problems import not_found
-
-    with state.db.reading() as s:
-        job = s.get(Job, job_id)
-        if job is None:
-            raise not_found(f"job {job_id!r}")
-        return job_out(job, progress=fleet.progress(s, job))
+    return jobs.get_job(state, job_id=job_id)

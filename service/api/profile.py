@@ -11,11 +11,14 @@ from fastapi import APIRouter, Query, Response
 from metafollower.inference import Weights
 from metafollower.profile import DriverProfile, ModelProfile, driver_profile, model_profile
 from metafollower.profile_plot import profile_png
-from metafollower.vtype import IDMFit, VTypeSpec, fit_idm, vtype_id, vtype_xml
-from service import actions, store
-from service.deltas import weights_with_delta
+from metafollower.vtype import IDMFit, NotFittable, VTypeSpec, fit_idm, vtype_id, vtype_xml
+from service.adaptations.deltas import weights_with_delta
+from service.adaptations.queries import active_adaptation
 from service.deps import FleetDep, StateDep
-from service.problems import Problem
+from service.drivers.service import resolve
+from service.errors import Conflict
+from service.events.queries import event_count, load_events
+from service.models.service import active_model
 from service.registry import ActiveModel
 from service.schemas import DriverId
 from service.state import AppState
@@ -66,17 +69,17 @@ def _population_profile(model: ActiveModel) -> ModelProfile:
 def compute_profile(
     state: AppState, *, fleet_id: int, driver_id: str
 ) -> tuple[DriverProfile, tuple]:
-    """The driver's profile and its cache key; 404 for a driver that does not exist."""
-    model = actions.active_model(state)
+    """The driver's profile and its cache key (NotFound for a driver that does not exist)."""
+    model = active_model(state)
     with state.db.reading() as s:
-        driver = store.get_driver_or_404(s, fleet_id=fleet_id, driver_id=driver_id)
-        row = store.active_adaptation(s, driver_pk=driver.id, version=model.version)
-        count = store.event_count(s, driver_pk=driver.id)
+        driver = resolve(s, fleet_id=fleet_id, driver_id=driver_id)
+        row = active_adaptation(s, driver_pk=driver.id, version=model.version)
+        count = event_count(s, driver_pk=driver.id)
         key = (fleet_id, driver_id, model.version, row.delta_sha256 if row else None, count)
         cached = _profiles.get(("profile", *key))
         if cached is not None:
             return cached, key
-        events = store.load_events(s, driver=driver)
+        events = load_events(s, driver=driver)
         delta = row.delta if row is not None else None
     personal = Weights.of(weights_with_delta(model, delta)) if delta is not None else None
     profile = driver_profile(
@@ -128,8 +131,8 @@ def get_sumo_vtype(
     if fit is None:
         try:
             fit = fit_idm(profile.effective)
-        except ValueError as e:  # every manoeuvre collided: nothing an IDM could match
-            raise Problem(409, f"no vType for {driver_id!r}: {e}") from None
+        except NotFittable as e:  # every manoeuvre collided: nothing an IDM could match
+            raise Conflict(f"no vType for {driver_id!r}: {e}") from None
         _profiles.put(("fit", *key), fit)
     xml = vtype_xml(
         [

@@ -9,7 +9,8 @@ from fastapi import APIRouter, Depends
 
 from metafollower import inference
 from metafollower.simulate import MAX_ACCEL, MAX_DECEL
-from service import actions, bodies
+from service import bodies
+from service.adaptations.service import driver_weights
 from service.deps import FleetDep, StateDep
 from service.schemas import (
     BatchPredictIn,
@@ -46,7 +47,7 @@ def physical(
 def _predict(
     state: StateDep, fleet_id: int, driver_id: str, histories: list[History]
 ) -> list[PredictOut]:
-    model, weights = actions.driver_weights(state, fleet_id=fleet_id, driver_id=driver_id)
+    model, weights = driver_weights(state, fleet_id=fleet_id, driver_id=driver_id)
     check_histories(histories, model, state.settings)
     accel, idm = inference.predict(
         model.model,
@@ -107,7 +108,7 @@ def rollout(
     fleet: FleetDep,
 ) -> RolloutOut:
     """Simulate the driver behind a leader speed profile (closed loop, as in training)."""
-    model, weights = actions.driver_weights(state, fleet_id=fleet.id, driver_id=driver_id)
+    model, weights = driver_weights(state, fleet_id=fleet.id, driver_id=driver_id)
     check_rollout(body, model, state.settings)
     warmup = body.warmup
     result, start = inference.rollout(

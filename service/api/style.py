@@ -5,14 +5,13 @@ from __future__ import annotations
 from typing import Any
 
 from fastapi import APIRouter, Response
-from sqlalchemy import func, select
 
 from metafollower.style import StyleProfile, style_profile
 from metafollower.style_plot import profile_png
-from service import store
 from service.deps import FleetDep, StateDep
-from service.orm import StoredEvent
-from service.problems import Problem
+from service.drivers.service import resolve
+from service.errors import Conflict
+from service.events.queries import event_stamp, load_events
 from service.schemas import DriverId
 from service.state import AppState
 
@@ -22,18 +21,13 @@ router = APIRouter(prefix="/v1/drivers", tags=["style"])
 def driver_profile(state: AppState, *, fleet_id: int, driver_id: str) -> StyleProfile:
     """The driver's profile under the paper's thresholds, recomputed when its events change."""
     with state.db.reading() as s:
-        driver = store.get_driver_or_404(s, fleet_id=fleet_id, driver_id=driver_id)
-        count, last = s.execute(
-            select(func.count(StoredEvent.id), func.coalesce(func.max(StoredEvent.id), 0)).where(
-                StoredEvent.driver_pk == driver.id
-            )
-        ).one()
-        if count == 0:
-            raise Problem(409, f"driver {driver_id!r} has no stored events: no style to show yet")
-        stamp = (int(count), int(last))  # events are only added or deleted with the driver
+        driver = resolve(s, fleet_id=fleet_id, driver_id=driver_id)
+        stamp = event_stamp(s, driver_pk=driver.id)
+        if stamp[0] == 0:
+            raise Conflict(f"driver {driver_id!r} has no stored events: no style to show yet")
         profile = state.style_cache.get((fleet_id, driver_id), stamp)
         if profile is None:
-            profile = style_profile(store.load_events(s, driver=driver), driver_id=driver_id)
+            profile = style_profile(load_events(s, driver=driver), driver_id=driver_id)
             state.style_cache.put((fleet_id, driver_id), stamp, profile)
     return profile
 

@@ -25,22 +25,16 @@ from sqlalchemy import Connection, func, insert, select, update
 from sqlalchemy.orm import Session
 
 from metafollower.artifact import ArtifactError
-from service import metrics, store
-from service.orm import (
-    Adaptation,
-    Driver,
-    Fleet,
-    Job,
-    JobItem,
-    RegisteredArtifact,
-    StoredEvent,
-    utcnow,
-)
+from service import metrics
+from service.adaptations.queries import active_delta
+from service.drivers.queries import driver_pk, driver_pks_with_events
+from service.models.queries import active_artifact_row, artifact_row, clear_fallback
+from service.orm import Adaptation, Driver, Fleet, Job, JobItem, utcnow
 from service.registry import ActiveModel, Registry
 
 if TYPE_CHECKING:
     from service.db import Database
-    from service.jobs import Claim, JobExecutor
+    from service.jobs.runner import Claim, JobExecutor
 
 log = structlog.get_logger("metafollower.fleet")
 
@@ -65,15 +59,7 @@ def plan(executor: JobExecutor, claim: Claim) -> None:
         progress = dict(job.progress or {})
         if not progress.get("planned"):
             version = claim.params.get("model_version") or executor.models.get(None).version
-            fleet_id = claim.params.get("fleet_id")
-            query = (
-                select(Driver.id)
-                .where(select(StoredEvent.id).where(StoredEvent.driver_pk == Driver.id).exists())
-                .order_by(Driver.id)
-            )
-            if fleet_id is not None:
-                query = query.where(Driver.fleet_id == fleet_id)
-            pks = list(s.scalars(query))
+            pks = driver_pks_with_events(s, fleet_id=claim.params.get("fleet_id"))
             now = utcnow()
             for i in range(0, len(pks), INSERT_BATCH):
                 rows = [
@@ -104,8 +90,8 @@ def plan(executor: JobExecutor, claim: Claim) -> None:
 
 
 def run_chunk(executor: JobExecutor, job_id: str, driver_pks: list[int]) -> None:
-    from service import actions
-    from service.jobs import TERMINAL, describe, permanent
+    from service.adaptations.service import compute_adaptation, store_adaptation
+    from service.jobs.runner import TERMINAL, describe, permanent
 
     state, db = executor.state, executor.db
     with db.reading() as s:
@@ -127,9 +113,14 @@ def run_chunk(executor: JobExecutor, job_id: str, driver_pks: list[int]) -> None
         model = executor.models.get(version)
     for pk, external_id, fleet_id in todo:
         try:
-            out = actions.compute_adaptation(
-                state, model=model, driver_pk=pk, driver_id=external_id, steps=None
-            )
+            out = compute_adaptation(
+                state,
+                model=model,
+                fleet_id=fleet_id,
+                driver_id=external_id,
+                driver_pk=pk,
+                steps=None,
+            ).outcome
         except Exception as e:
             if not permanent(e):
                 raise  # the chunk comes back after a back-off; the drivers done stay done
@@ -150,7 +141,7 @@ def run_chunk(executor: JobExecutor, job_id: str, driver_pks: list[int]) -> None
                 )
                 if getattr(moved, "rowcount", 0) != 1:
                     raise _Taken
-                actions.store_adaptation(s, driver_pk=pk, model=model, out=out)
+                store_adaptation(s, driver_pk=pk, model=model, out=out)
         except _Taken:
             continue
         state.registry.cache.invalidate((fleet_id, external_id))
@@ -216,11 +207,7 @@ def complete(executor: JobExecutor, job_id: str) -> bool:
         }
         job.status = "succeeded"
         if not counts.get("failed", 0) and version is not None:
-            s.execute(
-                update(RegisteredArtifact)
-                .where(RegisteredArtifact.version == version)
-                .values(fallback_version=None)
-            )
+            clear_fallback(s, version=version)
     metrics.JOBS.labels(kind="readapt", outcome="succeeded").inc()
     log.info("fleet re-adaptation finished", job_id=job_id, **counts)
     return True
@@ -269,7 +256,7 @@ def progress(session: Session, job: Job) -> dict[str, Any] | None:
 def fallback_for_switch(session: Session, version: str) -> str | None:
     """The version whose deltas serve until the re-adaptation to `version` reaches a driver:
     the one active now (or, re-activating the active one, the fallback it already has)."""
-    active = store.active_artifact_row(session)
+    active = active_artifact_row(session)
     if active is None:
         return None
     if active.version == version:
@@ -285,7 +272,7 @@ def load_fallback(registry: Registry, db: Database, version: str | None) -> Acti
         if model is not None and model.version == version:
             return model
     with db.reading() as s:
-        row = store.artifact_row(s, version=version)
+        row = artifact_row(s, version=version)
         path = row.path if row is not None else None
     if path is None:
         return None
@@ -299,7 +286,7 @@ def load_fallback(registry: Registry, db: Database, version: str | None) -> Acti
 def sync_fallback(db: Database, registry: Registry) -> None:
     """Follow the active artifact's fallback in the database (the model watcher calls it)."""
     with db.reading() as s:
-        active = store.active_artifact_row(s)
+        active = active_artifact_row(s)
         wanted = active.fallback_version if active is not None else None
         if active is None or registry.active is None or registry.active.version != active.version:
             return
@@ -319,11 +306,7 @@ def serving_adaptation(
     or None: the guard kept the population model); else its newest activated delta of the
     fallback version. Each is an index-only lookup (ix_adaptations_lookup): one for a driver
     already re-adapted, two for one still waiting."""
-    driver = (
-        select(Driver.id)
-        .where(Driver.fleet_id == fleet_id, Driver.external_id == driver_id)
-        .scalar_subquery()
-    )
+    driver = driver_pk(fleet_id, driver_id)
     new = conn.execute(
         select(Adaptation.id, Adaptation.activated)
         .where(Adaptation.driver_pk == driver, Adaptation.artifact_version == version)
@@ -332,14 +315,5 @@ def serving_adaptation(
     ).first()
     if new is not None:
         return (new.id if new.activated else None), version
-    old = conn.execute(
-        select(Adaptation.id)
-        .where(
-            Adaptation.driver_pk == driver,
-            Adaptation.artifact_version == fallback,
-            Adaptation.activated.is_(True),
-        )
-        .order_by(Adaptation.id.desc())
-        .limit(1)
-    ).scalar()
+    old = conn.execute(active_delta(Adaptation.id, driver=driver, version=fallback)).scalar()
     return (old, fallback) if old is not None else (None, version)

@@ -2,7 +2,7 @@
 
 A message carries only a job id (and, for a fleet re-adaptation, a chunk of driver ids); the
 job itself, its parameters, status, attempts and progress are rows in the database
-(service.jobs). What the broker adds is delivery:
+(service.jobs.runner). What the broker adds is delivery:
 
 - RabbitMQ (METAFOLLOWER_BROKER_URL=amqp://…): durable queues, a message is acknowledged only
   after its job returned, so a worker that dies (SIGKILL, a lost machine) leaves its messages
@@ -76,7 +76,7 @@ def make_broker(settings: Settings) -> dramatiq.Broker:
 
 
 class JobQueue:
-    """The broker and the three actors; `on_*` run the work (service.jobs.JobExecutor)."""
+    """The broker and the three actors; `on_*` run the work (service.jobs.runner.JobExecutor)."""
 
     def __init__(
         self,

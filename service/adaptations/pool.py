@@ -25,9 +25,10 @@ from concurrent.futures.process import BrokenProcessPool
 from sqlalchemy import make_url
 
 from metafollower.events import Event
-from service import store
+from service.adaptations.deltas import PackedOutcome, weights_with_delta
 from service.db import Database
-from service.deltas import PackedOutcome, weights_with_delta
+from service.events.queries import load_events
+from service.orm import Driver
 from service.registry import ActiveModel, configure_torch
 
 _MODELS: dict[str, ActiveModel] = {}  # in a worker: the artifact it adapts for
@@ -55,8 +56,8 @@ def adapt_plain(
 def stored_events(db: Database, *, driver_pk: int) -> list[Event]:
     """The driver's stored events (none when the driver is gone)."""
     with db.reading() as s:
-        driver = s.get(store.Driver, driver_pk)
-        return store.load_events(s, driver=driver) if driver is not None else []
+        driver = s.get(Driver, driver_pk)
+        return load_events(s, driver=driver) if driver is not None else []
 
 
 def _worker_model(path: str, version: str) -> ActiveModel:
@@ -112,6 +113,11 @@ class AdaptPool:
             for _ in range(self.processes):
                 pool.submit(_ready)
 
+    def adapts_here(self, db: Database) -> bool:
+        """True when the calling thread adapts: no worker processes, or an in-memory database
+        (which another process cannot read)."""
+        return self.processes <= 0 or make_url(db.url).database in (None, "", ":memory:")
+
     def run_stored(
         self,
         db: Database,
@@ -120,11 +126,13 @@ class AdaptPool:
         driver_pk: int,
         previous: bytes | None,
         steps: int | None,
+        events: list[Event] | None = None,
     ) -> PackedOutcome | None:
-        """Adapt on the driver's stored events (None: it has none). An in-memory database
-        cannot be read from another process: there the calling thread adapts."""
-        if self.processes <= 0 or make_url(db.url).database in (None, "", ":memory:"):
-            events = stored_events(db, driver_pk=driver_pk)
+        """Adapt on the driver's stored events (None: it has none). `events`: the caller read
+        them already (only used when `adapts_here`; a worker process reads its own)."""
+        if self.adapts_here(db):
+            if events is None:
+                events = stored_events(db, driver_pk=driver_pk)
             return adapt_plain(model, events, previous, steps) if events else None
         path = str(model.artifact.path)
         args = (path, model.version, db.url, driver_pk, previous, steps)

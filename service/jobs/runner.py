@@ -1,4 +1,5 @@
-"""Background jobs: rows in the jobs table, delivered as messages on a queue (service.queue).
+"""Background jobs: rows in the jobs table, delivered as messages on a queue
+(service.jobs.queue).
 
 The row is the truth: kind, parameters, status, attempts, progress, result. A message only
 says "run job X" (or "run these drivers of fleet job X"), and may arrive more than once: after
@@ -44,9 +45,9 @@ from sqlalchemy.orm import Session
 from metafollower.artifact import ArtifactError
 from service import metrics
 from service.db import Database
+from service.errors import Conflict, DomainError, Unavailable
+from service.jobs.queue import JobQueue
 from service.orm import Job, utcnow
-from service.problems import Problem
-from service.queue import JobQueue
 from service.registry import ActiveModel
 
 if TYPE_CHECKING:
@@ -74,14 +75,15 @@ class Claim:
 
 
 def permanent(error: BaseException) -> bool:
-    """The job's own input is wrong: retrying cannot help."""
-    if isinstance(error, Problem):
-        return error.status < 500
+    """The job's own input is wrong (a domain error other than Unavailable, a ValueError, a
+    KeyError): retrying cannot help."""
+    if isinstance(error, DomainError):
+        return not isinstance(error, Unavailable)
     return isinstance(error, (ValueError, KeyError))
 
 
 def describe(error: BaseException) -> str:
-    if isinstance(error, Problem):
+    if isinstance(error, DomainError):
         return error.detail
     return f"{type(error).__name__}: {error}"
 
@@ -96,8 +98,8 @@ class ModelStore:
         self._lock = threading.Lock()
 
     def get(self, version: str | None) -> ActiveModel:
-        from service import store
-        from service.actions import active_model
+        from service.models.queries import artifact_row
+        from service.models.service import active_model
 
         registry = self.state.registry
         for model in (registry.active, getattr(registry, "fallback", None)):
@@ -109,9 +111,9 @@ class ModelStore:
             if version in self._loaded:
                 return self._loaded[version]
         with self.state.db.reading() as s:
-            row = store.artifact_row(s, version=version)
+            row = artifact_row(s, version=version)
             if row is None:
-                raise Problem(409, f"model version {version!r} is not registered")
+                raise Conflict(f"model version {version!r} is not registered")
             path = row.path
         try:
             model = ActiveModel.load(path)
@@ -158,13 +160,13 @@ class JobExecutor:
         metrics.JOB_SECONDS.labels(kind=claim.kind).observe(time.perf_counter() - started)
 
     def run_chunk(self, job_id: str, driver_pks: list[int]) -> None:
-        from service import fleet
+        from service.jobs import fleet
 
         fleet.run_chunk(self, job_id, driver_pks)
 
     def dead(self, job_id: str, chunk: list[int] | None, error: BaseException) -> None:
         """The queue gave up on a message: mark its job dead, or a chunk's drivers failed."""
-        from service import fleet
+        from service.jobs import fleet
 
         reason = f"dead-lettered after {self.state.settings.job_retries + 1} attempts: "
         reason += describe(error)
@@ -272,7 +274,7 @@ class JobExecutor:
     # -- the kinds ---------------------------------------------------------------------------
 
     def _handlers(self) -> dict[str, Callable[[Claim], None]]:
-        from service import fleet
+        from service.jobs import fleet
 
         return {
             "adapt": self._adapt,
@@ -281,38 +283,41 @@ class JobExecutor:
         }
 
     def _adapt(self, claim: Claim) -> None:
-        from service import actions, store
+        from service.adaptations.service import (
+            adaptation_answer,
+            compute_adaptation,
+            store_adaptation,
+        )
 
         assert claim.fleet_id is not None
         driver_id = claim.params["driver_id"]
         model = self.models.get(claim.params.get("model_version"))
-        with self.db.reading() as s:
-            driver_pk = store.get_driver_or_404(s, fleet_id=claim.fleet_id, driver_id=driver_id).id
-        out = actions.compute_adaptation(
+        done = compute_adaptation(
             self.state,
             model=model,
-            driver_pk=driver_pk,
+            fleet_id=claim.fleet_id,
             driver_id=driver_id,
             steps=claim.params.get("steps"),
         )
 
         def store_delta(s: Session) -> None:
-            actions.store_adaptation(s, driver_pk=driver_pk, model=model, out=out)
+            store_adaptation(s, driver_pk=done.driver_pk, model=model, out=done.outcome)
 
-        result = actions.adaptation_answer(driver_id, model, out).model_dump(mode="json")
+        answer = adaptation_answer(driver_id=driver_id, model=model, out=done.outcome)
+        result = answer.model_dump(mode="json")
         if self.finish(claim, "succeeded", result=result, within=store_delta):
             self.state.registry.cache.invalidate((claim.fleet_id, driver_id))
 
     def _retrain(self, claim: Claim) -> None:
-        from service import actions
+        from service.jobs.service import retrain
 
-        result = actions.retrain(
+        result = retrain(
             self.state,
             params=claim.params,
             fleet_id=claim.params.get("fleet_id"),
             job_id=claim.job_id,
         )
-        self.finish(claim, "succeeded", result=result)
+        self.finish(claim, "succeeded", result=result.model_dump(mode="json", exclude_unset=True))
 
 
 class JobRunner:
@@ -386,7 +391,7 @@ class JobRunner:
                     .where(Job.id == job_id, Job.status == "pending")
                     .values(status="failed", error=f"not queued: {e}", finished=utcnow())
                 )
-            raise Problem(503, "the job queue is unavailable; the job was not started") from None
+            raise Unavailable("the job queue is unavailable; the job was not started") from None
         metrics.JOBS.labels(kind=kind, outcome="submitted").inc()
         return job_id
 

@@ -8,7 +8,8 @@ that reaches the database, the broker and the artifact directory.
 
 SIGTERM or SIGINT: the job at hand is finished (up to `--grace` seconds), prefetched
 messages go back to the broker. SIGKILL or a lost machine: RabbitMQ hands the unacknowledged
-messages to another worker, and the job table's fencing (service.jobs) completes each job once.
+messages to another worker, and the job table's fencing (service.jobs.runner) completes each
+job once.
 """
 
 from __future__ import annotations

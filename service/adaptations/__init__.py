@@ -1,0 +1,1 @@
+"""Adaptations (a driver's deltas): queries, service functions, routes, the worker pool."""

@@ -1,0 +1,1 @@
+"""Drivers: queries, service functions, routes."""

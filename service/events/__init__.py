@@ -1,0 +1,1 @@
+"""A driver's stored events: queries, service functions, routes."""

@@ -1,0 +1,1 @@
+"""Registered artifacts and the active model: queries, service functions, routes."""
