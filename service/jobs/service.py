@@ -11,7 +11,6 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from metafollower.artifact import read_manifest
 from metafollower.events import read_events, write_events
 from service.errors import not_found
 from service.events.service import export_events
@@ -108,22 +107,21 @@ def retrain(
     out = out_root / f"retrain-{job_id}"
     resumed = (out / "manifest.json").exists()  # trained by an earlier attempt of the job
     stored = None if resumed else _train_into(state, params=params, fleet_id=fleet_id, out=out)
-    manifest = read_manifest(out)
-    registered = register_model(state, path=str(out))
+    registered = register_model(state, path=str(out))  # the manifest parsed once, there
     result = Retrained(
-        version=manifest.version,
+        version=registered.version,
         path=str(out),
         stored_events=stored,
         resumed=resumed,
         registered=registered.version,
     )
     if params.get("activate"):
-        activate_model(state, version=manifest.version, readapt=True)
+        activate_model(state, version=registered.version, readapt=True)
         readapt_id = str(uuid.uuid5(uuid.NAMESPACE_URL, f"metafollower:readapt:{job_id}"))
         state.jobs.submit(
             kind="readapt",
             fleet_id=None,
-            params={"model_version": manifest.version, "after": job_id},
+            params={"model_version": registered.version, "after": job_id},
             job_id=readapt_id,
         )
         result.activated, result.readapt_job = True, readapt_id
