@@ -13,8 +13,7 @@ from metafollower.personalize import NotAdaptable
 from service import metrics
 from service.adaptations import queries
 from service.adaptations.deltas import PackedOutcome, weights_with_delta
-from service.drivers.queries import get_driver
-from service.drivers.service import resolve
+from service.drivers.queries import get_driver, resolve
 from service.errors import Conflict, Invalid, not_found
 from service.events.queries import load_events
 from service.jobs import fleet

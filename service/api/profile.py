@@ -15,7 +15,7 @@ from metafollower.vtype import IDMFit, NotFittable, VTypeSpec, fit_idm, vtype_id
 from service.adaptations.deltas import weights_with_delta
 from service.adaptations.queries import active_adaptation
 from service.deps import FleetDep, StateDep
-from service.drivers.service import resolve
+from service.drivers.queries import resolve
 from service.errors import Conflict
 from service.events.queries import event_count, load_events
 from service.models.service import active_model

@@ -9,7 +9,7 @@ from fastapi import APIRouter, Response
 from metafollower.style import StyleProfile, style_profile
 from metafollower.style_plot import profile_png
 from service.deps import FleetDep, StateDep
-from service.drivers.service import resolve
+from service.drivers.queries import resolve
 from service.errors import Conflict
 from service.events.queries import event_stamp, load_events
 from service.schemas import DriverId

@@ -7,6 +7,7 @@ from typing import Any
 from sqlalchemy import ColumnElement, select
 from sqlalchemy.orm import Session
 
+from service.errors import not_found
 from service.orm import Driver, Fleet, StoredEvent
 
 
@@ -27,6 +28,15 @@ def get_driver(session: Session, *, fleet_id: int, driver_id: str) -> Driver | N
     return session.scalar(
         select(Driver).where(Driver.fleet_id == fleet_id, Driver.external_id == driver_id)
     )
+
+
+def resolve(session: Session, *, fleet_id: int, driver_id: str) -> Driver:
+    """The one lookup of a driver in a request: the fleet's driver, or NotFound (also for
+    another fleet's driver: no leak)."""
+    driver = get_driver(session, fleet_id=fleet_id, driver_id=driver_id)
+    if driver is None:
+        raise not_found(f"driver {driver_id!r}")
+    return driver
 
 
 def driver_pk(fleet_id: Any, driver_id: Any) -> Any:

@@ -1,4 +1,4 @@
-"""Drivers: create, read, delete; `resolve` is the one lookup of a driver in a request."""
+"""Drivers: create, read, delete."""
 
 from __future__ import annotations
 
@@ -8,19 +8,11 @@ from sqlalchemy.orm import Session
 
 from service.adaptations.queries import active_adaptation
 from service.drivers import queries
-from service.errors import not_found
+from service.drivers.queries import resolve
 from service.events.queries import event_count
 from service.orm import Driver
 from service.schemas import AdaptationOut, DriverOut
 from service.state import AppState
-
-
-def resolve(session: Session, *, fleet_id: int, driver_id: str) -> Driver:
-    """The fleet's driver (NotFound, also for another fleet's driver: no leak)."""
-    driver = queries.get_driver(session, fleet_id=fleet_id, driver_id=driver_id)
-    if driver is None:
-        raise not_found(f"driver {driver_id!r}")
-    return driver
 
 
 def driver_out(state: AppState, session: Session, driver: Driver) -> DriverOut:

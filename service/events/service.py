@@ -8,8 +8,7 @@ from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from metafollower.events import write_events
-from service.drivers.queries import drivers_with_events
-from service.drivers.service import resolve
+from service.drivers.queries import drivers_with_events, resolve
 from service.errors import Conflict
 from service.events import queries
 from service.events.queries import PreparedEvent
