@@ -155,23 +155,106 @@ def _net_step(net, s, v, vl, state, p_out):
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _accel(s, v, dv, p, net):
-    """The head's acceleration: IDM, plus the relative-speed term (`idm.relative_speed_term`)."""
-    a = _idm(s, v, dv, p, net.delta)
-    if net.relative_gain:
-        a -= p[5] * dv * min((p[2] + v * p[1]) / max(s, MIN_GAP), 1.0)
-    return a
+def _idm_terms(s, v, dv, p):
+    """IDM's shared pieces for p = (v0, T, s0, a, b), as `idm._idm_formula`: k = 1 / (2 √(ab)),
+    ∂s*/∂v = T + dv k, the unclamped desired gap s* = s0 + v (T + dv k), the spacing
+    clamped at MIN_GAP and q = max(s*, 0) / that spacing."""
+    k = 1.0 / math.sqrt(4.0 * p[3] * p[4])
+    ds_dv = p[1] + dv * k
+    desired = p[2] + v * ds_dv
+    gap = max(s, MIN_GAP)
+    return k, ds_dv, desired, gap, max(desired, 0.0) / gap
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _free_term(v, v0, delta):
+    """(v / v0)^δ, by two squarings for the usual δ = 4 (a pow call costs more)."""
+    r = v / v0
+    return (r * r) * (r * r) if delta == 4.0 else r**delta
 
 
 @njit(cache=True, fastmath=True, inline="always")
 def _idm(s, v, dv, p, delta):
-    """IDM acceleration for parameters p = (v0, T, s0, a, b), as `idm.idm_accel`."""
-    v0, T, s0, a, b = p[0], p[1], p[2], p[3], p[4]
-    desired = max(s0 + v * (T + dv / math.sqrt(4.0 * a * b)), 0.0)
-    gap_ratio = desired / max(s, MIN_GAP)
-    ratio = v / v0
-    free = (ratio * ratio) * (ratio * ratio) if delta == 4.0 else ratio**delta
-    return a * (1.0 - free - gap_ratio * gap_ratio)
+    """IDM acceleration a (1 − (v / v0)^δ − (s* / s)²), as `idm.idm_accel`."""
+    q = _idm_terms(s, v, dv, p)[4]
+    return p[3] * (1.0 - _free_term(v, p[0], delta) - q * q)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _idm_backward(g, s, v, dv, p, delta, gp):
+    """`_idm`'s gradient times g: returns ∂/∂(s, v, dv), writes ∂/∂p into gp[:5]. The rules of
+    `idm._IDMAccel.backward`: a clamped s* or spacing passes no gradient."""
+    v0, a = p[0], p[3]
+    k, ds_dv, desired, gap, q = _idm_terms(s, v, dv, p)
+    on = 1.0 if desired > 0.0 else 0.0
+    free = _free_term(v, v0, delta)
+    g_q = g * (-2.0 * a * q)  # through −a q²
+    g_star = g_q * on / gap  # q = s* / gap
+    g_k = g_star * v * dv  # s* = s0 + v T + v dv k
+    gs = g_q * (-q / gap) if s > MIN_GAP else 0.0
+    gv = -g * a * delta * (v / v0) ** (delta - 1.0) / v0 + g_star * ds_dv
+    gp[0] = g * a * delta * free / v0
+    gp[1] = g_star * v
+    gp[2] = g_star
+    gp[3] = g * (1.0 - free - q * q) - 0.5 * g_k * k / a
+    gp[4] = -0.5 * g_k * k / p[4]
+    return gs, gv, g_star * v * k
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _gain_weight(s, v, p):
+    """The relative-speed term's w = (s0 + v T) / spacing before its clamp at 1, and that
+    spacing (clamped at MIN_GAP)."""
+    gap = max(s, MIN_GAP)
+    return (p[2] + v * p[1]) / gap, gap
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _relative(s, v, dv, p):
+    """−k_dv dv min(w, 1) for p [6] in HEAD_PARAM_NAMES order, as `idm.relative_speed_term`."""
+    return -p[5] * dv * min(_gain_weight(s, v, p)[0], 1.0)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _relative_backward(g, s, v, dv, p, gp):
+    """`_relative`'s gradient times g: returns ∂/∂(s, v, dv), adds ∂/∂(T, s0) to gp[1], gp[2]
+    and writes ∂/∂k_dv into gp[5]. A clamped w or spacing passes no gradient."""
+    w, gap = _gain_weight(s, v, p)
+    gs = 0.0
+    gv = 0.0
+    if w < 1.0:
+        g_w = -p[5] * dv * g
+        g_lin = g_w / gap  # w = (s0 + v T) / gap
+        gp[2] += g_lin
+        gp[1] += g_lin * v
+        gv = g_lin * p[1]
+        if s > MIN_GAP:
+            gs = g_w * (-w / gap)
+    else:
+        w = 1.0
+    gp[5] = -dv * w * g
+    return gs, gv, -p[5] * w * g
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _accel(s, v, dv, p, net):
+    """The head's acceleration: IDM, plus the relative-speed term when P = 6."""
+    a = _idm(s, v, dv, p, net.delta)
+    if net.relative_gain:
+        a += _relative(s, v, dv, p)
+    return a
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def _accel_backward(g, s, v, dv, p, net, gp):
+    """`_accel`'s gradient times g: returns ∂/∂(s, v, dv), writes ∂/∂p into gp [P]."""
+    gs, gv, gdv = _idm_backward(g, s, v, dv, p, net.delta, gp)
+    if net.relative_gain:
+        gs_r, gv_r, gdv_r = _relative_backward(g, s, v, dv, p, gp)
+        gs += gs_r
+        gv += gv_r
+        gdv += gdv_r
+    return gs, gv, gdv
 
 
 @njit(cache=True, fastmath=True, inline="always")
@@ -368,48 +451,9 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
             if net.kind == KIND_LSTM:
                 graw[0] = ga * net.accel_limit * (1.0 - ACT[t, 0] * ACT[t, 0])
             else:
-                v0, T_, s0, aa, bb = PP[t, 0], PP[t, 1], PP[t, 2], PP[t, 3], PP[t, 4]
-                kk = 1.0 / math.sqrt(4.0 * aa * bb)
-                inner = T_ + dv * kk
-                raw_gap = s0 + v * inner
-                on = 1.0 if raw_gap > 0.0 else 0.0
-                gap = max(s, MIN_GAP)
-                q = raw_gap * on / gap
-                r = v / v0
-                rd = r**net.delta
-                g_q = ga * (-2.0 * aa * q)
-                g_star = g_q * on / gap
-                g_k = g_star * v * dv
-                if s > MIN_GAP:
-                    gs += g_q * (-q / gap)
-                gv += -ga * aa * net.delta * r ** (net.delta - 1.0) / v0 + g_star * inner
-                gv += g_star * v * kk  # through dv
-                d_p0 = ga * aa * net.delta * rd / v0
-                d_p1 = g_star * v
-                d_p2 = g_star
-                d_p3 = ga * (1.0 - rd - q * q) - 0.5 * g_k * kk / aa
-                d_p4 = -0.5 * g_k * kk / bb
-                if net.relative_gain:  # −k dv w, w = min(1, (s0 + vT) / gap)
-                    kg = PP[t, 5]
-                    lin = s0 + v * T_
-                    w_ = lin / gap
-                    if w_ < 1.0:
-                        g_w = -kg * dv * ga
-                        g_lin = g_w / gap
-                        d_p2 += g_lin
-                        d_p1 += g_lin * v
-                        gv += g_lin * T_
-                        if s > MIN_GAP:
-                            gs += g_w * (-w_ / gap)
-                    else:
-                        w_ = 1.0
-                    graw[5] = -dv * w_ * ga
-                    gv += -kg * w_ * ga  # through dv
-                graw[0] = d_p0
-                graw[1] = d_p1
-                graw[2] = d_p2
-                graw[3] = d_p3
-                graw[4] = d_p4
+                gs_a, gv_a, gdv_a = _accel_backward(ga, s, v, dv, PP[t], net, graw)
+                gs += gs_a
+                gv += gv_a + gdv_a  # dv = v − leader
                 for j in range(P):
                     graw[j] *= net.span[j] * ACT[t, j] * (1.0 - ACT[t, j])
             for k in range(H):
