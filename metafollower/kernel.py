@@ -119,6 +119,14 @@ def _ballistic(s, v, a, leader_now, leader_next, lim):
 
 
 @njit(cache=True, fastmath=True, inline="always")
+def _ballistic_backward(gs_next, gv_next, dt):
+    """∂/∂(s, v, a) of `_ballistic` for ∂L/∂(s', v'), straight through the limits and the stop
+    (as `backend._Ballistic`): the gradient of s' = s + leader − v dt − ½ a dt², v' = v + a dt."""
+    gdx = -gs_next
+    return gs_next, gv_next + gdx * dt, gv_next * dt + gdx * 0.5 * dt * dt
+
+
+@njit(cache=True, fastmath=True, inline="always")
 def _net_step(net, s, v, vl, state, p_out):
     """One network step of one event: `state` (h, c and scratch) updated in place; p_out [P]
     gets the IDM parameters."""
@@ -439,11 +447,8 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
             ga = 0.0
             gs = 0.0
             gv = 0.0
-            if warmup - 1 <= t < T - 1:  # s' = s + leader - dx, v' = v + a dt (straight through)
-                gdx = -gs_next
-                ga = gv_next * lim.dt + gdx * 0.5 * lim.dt * lim.dt
-                gs = gs_next
-                gv = gv_next + gdx * lim.dt
+            if warmup - 1 <= t < T - 1:  # step t moved the state to t + 1
+                gs, gv, ga = _ballistic_backward(gs_next, gv_next, lim.dt)
             if t >= warmup and t < hit and mask[e, t]:
                 gs += d_mse * 2.0 * (S[t] - obs_s[e, t]) / n
             s, v = S[t], V[t]
