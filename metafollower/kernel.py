@@ -25,6 +25,7 @@ KIND_LSTM_IDM = 0
 KIND_LSTM = 1
 LOG2E = 1.4426950408889634
 LN2 = 0.6931471805599453
+_POW2 = np.ldexp(1.0, np.arange(-126, 127)).astype(np.float32)  # 2^n at [n + 126], exact
 PARALLEL_MIN_BATCH = 64  # below this one thread wins (starting the pool costs ~10 µs)
 
 # Numba's own thread pool, not its OpenMP layer: once an OpenMP team of Numba's has run, torch's
@@ -65,25 +66,22 @@ def _sigmoid(x):
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _exp_inplace(x, bits):
+def _exp_inplace(x):
     """x <- exp(x) in loops the compiler vectorises (no vector libm reaches Numba here).
 
     exp(x) = 2^n · e^f with n = round(x log2 e), |f| ≤ ln2 / 2: e^f by its Taylor series to
-    degree 6 (relative error < 1e-7, below float32's), 2^n written as exponent bits.
+    degree 6 (relative error < 1e-7, below float32's), 2^n from the table (|n| ≤ 126).
     """
     for j in range(x.shape[0]):
         y = min(max(x[j], -87.0), 87.0) * LOG2E
         n = math.floor(y + 0.5)
         f = (y - n) * LN2
-        x[j] = 1.0 + f * (1.0 + f * (1 / 2 + f * (1 / 6 + f * (1 / 24 + f * (1 / 120 + f / 720)))))
-        bits[j] = (np.int32(n) + 127) << 23
-    scale = bits.view(np.float32)
-    for j in range(x.shape[0]):
-        x[j] *= scale[j]
+        e_f = 1.0 + f * (1.0 + f * (1 / 2 + f * (1 / 6 + f * (1 / 24 + f * (1 / 120 + f / 720)))))
+        x[j] = e_f * _POW2[np.int32(n) + 126]
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _activate_gates(z, bits):
+def _activate_gates(z):
     """Pre-activations z [4H] -> sigmoid(i, f, o) and tanh(g) = 2 sigmoid(2g) - 1, in place."""
     n = z.shape[0]
     g = 3 * n // 4
@@ -91,7 +89,7 @@ def _activate_gates(z, bits):
         z[j] = -z[j]
     for j in range(g, n):
         z[j] = -2.0 * z[j]
-    _exp_inplace(z, bits)
+    _exp_inplace(z)
     for j in range(n):
         z[j] = 1.0 / (1.0 + z[j])
     for j in range(g, n):
@@ -99,10 +97,10 @@ def _activate_gates(z, bits):
 
 
 @njit(cache=True, fastmath=True, inline="always")
-def _tanh_inplace(x, bits):
+def _tanh_inplace(x):
     for j in range(x.shape[0]):
         x[j] = -2.0 * x[j]
-    _exp_inplace(x, bits)
+    _exp_inplace(x)
     for j in range(x.shape[0]):
         x[j] = 2.0 / (1.0 + x[j]) - 1.0
 
@@ -130,7 +128,7 @@ def _ballistic_backward(gs_next, gv_next, dt):
 def _net_step(net, s, v, vl, state, p_out):
     """One network step of one event: `state` (h, c and scratch) updated in place; p_out [P]
     gets the IDM parameters."""
-    h, c, z, raw, tc, bits = state
+    h, c, z, raw, tc = state
     H = h.shape[0]
     w = net.w
     dv = v - vl
@@ -143,11 +141,11 @@ def _net_step(net, s, v, vl, state, p_out):
         hk = h[k]
         for j in range(4 * H):
             z[j] += hk * w[3 + k, j]
-    _activate_gates(z, bits)
+    _activate_gates(z)
     for k in range(H):
         c[k] = z[H + k] * c[k] + z[k] * z[3 * H + k]
         tc[k] = c[k]
-    _tanh_inplace(tc, bits[:H])
+    _tanh_inplace(tc)
     for k in range(H):
         h[k] = z[2 * H + k] * tc[k]
     raw[:] = net.bh
@@ -267,7 +265,7 @@ def _accel_backward(g, s, v, dv, p, net, gp):
 
 @njit(cache=True, fastmath=True, inline="always")
 def _scratch(net):
-    """h, c (zero) and the step's working arrays: z [4H], raw [P], tanh(c) [H], bits [4H]."""
+    """h, c (zero) and the step's working arrays: z [4H], raw [P], tanh(c) [H]."""
     H = net.b.shape[0] // 4
     h = np.zeros(H, np.float32)
     c = np.zeros(H, np.float32)
@@ -278,7 +276,6 @@ def _scratch(net):
         z,
         np.empty(net.bh.shape[0], np.float32),
         np.empty(H, np.float32),
-        np.empty(4 * H, np.int32),
     )
 
 
@@ -366,7 +363,6 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
     S = np.empty(T, np.float32)  # the state each step reads
     V = np.empty(T, np.float32)
     z = np.empty(4 * H, np.float32)
-    bits = np.empty(4 * H, np.int32)
     tc = np.empty(H, np.float32)
     h = np.empty(H, np.float32)
     dz = np.empty(4 * H, np.float32)
@@ -395,12 +391,12 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
                 xk = XH[t, k]
                 for j in range(4 * H):
                     z[j] += xk * w[k, j]
-            _activate_gates(z, bits)
+            _activate_gates(z)
             G[t] = z
             for k in range(H):
                 C[t + 1, k] = z[H + k] * C[t, k] + z[k] * z[3 * H + k]
                 tc[k] = C[t + 1, k]
-            _tanh_inplace(tc, bits[:H])
+            _tanh_inplace(tc)
             for k in range(H):
                 TC[t, k] = tc[k]
                 h[k] = z[2 * H + k] * tc[k]
