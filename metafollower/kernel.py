@@ -36,6 +36,12 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 # kernel (every small batch, so every request) needs no lock and lets go of the GIL.
 _parallel_lock = threading.Lock()
 
+# Numba counts the references to each array a function binds (an atomic operation per binding)
+# and removes the pairs only over short, exit-free stretches of code, and these loops bind
+# arrays at every step. So error_model="numpy": a zero check on each float division would be
+# an exit (every divisor here is positive by the head's bounds).
+_inline = njit(cache=True, fastmath=True, error_model="numpy", inline="always")
+
 
 class Net(NamedTuple):
     """One weight set and the constants of the network, as Numba reads them."""
@@ -60,12 +66,12 @@ class Limits(NamedTuple):
     a_max: float
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@_inline
 def _sigmoid(x):
     return 1.0 / (1.0 + math.exp(-x))
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@_inline
 def _exp_inplace(x):
     """x <- exp(x) in loops the compiler vectorises (no vector libm reaches Numba here).
 
@@ -80,7 +86,7 @@ def _exp_inplace(x):
         x[j] = e_f * _POW2[np.int32(n) + 126]
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@_inline
 def _activate_gates(z):
     """Pre-activations z [4H] -> sigmoid(i, f, o) and tanh(g) = 2 sigmoid(2g) - 1, in place."""
     n = z.shape[0]
@@ -96,7 +102,7 @@ def _activate_gates(z):
         z[j] = 2.0 * z[j] - 1.0
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@_inline
 def _tanh_inplace(x):
     for j in range(x.shape[0]):
         x[j] = -2.0 * x[j]
@@ -105,7 +111,7 @@ def _tanh_inplace(x):
         x[j] = 2.0 / (1.0 + x[j]) - 1.0
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@_inline
 def _ballistic(s, v, a, leader_now, leader_next, lim):
     """The next (spacing, speed): limits on a, and a follower braking to standstill stops
     within the step (as `backend.ballistic_step`)."""
@@ -116,7 +122,7 @@ def _ballistic(s, v, a, leader_now, leader_next, lim):
     return s + 0.5 * lim.dt * (leader_next + leader_now) - dx, max(v + a_tau, 0.0)
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@_inline
 def _ballistic_backward(gs_next, gv_next, dt):
     """∂/∂(s, v, a) of `_ballistic` for ∂L/∂(s', v'), straight through the limits and the stop
     (as `backend._Ballistic`): the gradient of s' = s + leader − v dt − ½ a dt², v' = v + a dt."""
@@ -124,7 +130,7 @@ def _ballistic_backward(gs_next, gv_next, dt):
     return gs_next, gv_next + gdx * dt, gv_next * dt + gdx * 0.5 * dt * dt
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@_inline
 def _net_step(net, s, v, vl, state, p_out):
     """One network step of one event: `state` (h, c and scratch) updated in place; p_out [P]
     gets the IDM parameters."""
@@ -157,41 +163,40 @@ def _net_step(net, s, v, vl, state, p_out):
         return net.accel_limit * math.tanh(raw[0])
     for j in range(raw.shape[0]):
         p_out[j] = net.lo[j] + net.span[j] * _sigmoid(raw[j])
-    return _accel(s, v, dv, p_out, net)
+    return _accel(s, v, dv, p_out, net.delta, net.relative_gain)
 
 
-@njit(cache=True, fastmath=True, inline="always")
-def _idm_terms(s, v, dv, p):
-    """IDM's shared pieces for p = (v0, T, s0, a, b), as `idm._idm_formula`: k = 1 / (2 √(ab)),
-    ∂s*/∂v = T + dv k, the unclamped desired gap s* = s0 + v (T + dv k), the spacing
-    clamped at MIN_GAP and q = max(s*, 0) / that spacing."""
-    k = 1.0 / math.sqrt(4.0 * p[3] * p[4])
-    ds_dv = p[1] + dv * k
-    desired = p[2] + v * ds_dv
+@_inline
+def _idm_terms(s, v, dv, T, s0, a, b):
+    """IDM's shared pieces, as `idm._idm_formula`: k = 1 / (2 √(ab)), ∂s*/∂v = T + dv k, the
+    unclamped desired gap s* = s0 + v (T + dv k), the spacing clamped at MIN_GAP and
+    q = max(s*, 0) / that spacing."""
+    k = 1.0 / math.sqrt(4.0 * a * b)
+    ds_dv = T + dv * k
+    desired = s0 + v * ds_dv
     gap = max(s, MIN_GAP)
     return k, ds_dv, desired, gap, max(desired, 0.0) / gap
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@_inline
 def _free_term(v, v0, delta):
     """(v / v0)^δ, by two squarings for the usual δ = 4 (a pow call costs more)."""
     r = v / v0
     return (r * r) * (r * r) if delta == 4.0 else r**delta
 
 
-@njit(cache=True, fastmath=True, inline="always")
-def _idm(s, v, dv, p, delta):
+@_inline
+def _idm(s, v, dv, v0, T, s0, a, b, delta):
     """IDM acceleration a (1 − (v / v0)^δ − (s* / s)²), as `idm.idm_accel`."""
-    q = _idm_terms(s, v, dv, p)[4]
-    return p[3] * (1.0 - _free_term(v, p[0], delta) - q * q)
+    q = _idm_terms(s, v, dv, T, s0, a, b)[4]
+    return a * (1.0 - _free_term(v, v0, delta) - q * q)
 
 
-@njit(cache=True, fastmath=True, inline="always")
-def _idm_backward(g, s, v, dv, p, delta, gp):
-    """`_idm`'s gradient times g: returns ∂/∂(s, v, dv), writes ∂/∂p into gp[:5]. The rules of
+@_inline
+def _idm_backward(g, s, v, dv, v0, T, s0, a, b, delta):
+    """`_idm`'s gradient times g: ∂/∂(s, v, dv, v0, T, s0, a, b). The rules of
     `idm._IDMAccel.backward`: a clamped s* or spacing passes no gradient."""
-    v0, a = p[0], p[3]
-    k, ds_dv, desired, gap, q = _idm_terms(s, v, dv, p)
+    k, ds_dv, desired, gap, q = _idm_terms(s, v, dv, T, s0, a, b)
     on = 1.0 if desired > 0.0 else 0.0
     free = _free_term(v, v0, delta)
     g_q = g * (-2.0 * a * q)  # through −a q²
@@ -199,71 +204,80 @@ def _idm_backward(g, s, v, dv, p, delta, gp):
     g_k = g_star * v * dv  # s* = s0 + v T + v dv k
     gs = g_q * (-q / gap) if s > MIN_GAP else 0.0
     gv = -g * a * delta * (v / v0) ** (delta - 1.0) / v0 + g_star * ds_dv
-    gp[0] = g * a * delta * free / v0
-    gp[1] = g_star * v
-    gp[2] = g_star
-    gp[3] = g * (1.0 - free - q * q) - 0.5 * g_k * k / a
-    gp[4] = -0.5 * g_k * k / p[4]
-    return gs, gv, g_star * v * k
+    g_v0 = g * a * delta * free / v0
+    g_a = g * (1.0 - free - q * q) - 0.5 * g_k * k / a
+    return gs, gv, g_star * v * k, g_v0, g_star * v, g_star, g_a, -0.5 * g_k * k / b
 
 
-@njit(cache=True, fastmath=True, inline="always")
-def _gain_weight(s, v, p):
+@_inline
+def _gain_weight(s, v, T, s0):
     """The relative-speed term's w = (s0 + v T) / spacing before its clamp at 1, and that
     spacing (clamped at MIN_GAP)."""
     gap = max(s, MIN_GAP)
-    return (p[2] + v * p[1]) / gap, gap
+    return (s0 + v * T) / gap, gap
 
 
-@njit(cache=True, fastmath=True, inline="always")
-def _relative(s, v, dv, p):
-    """−k_dv dv min(w, 1) for p [6] in HEAD_PARAM_NAMES order, as `idm.relative_speed_term`."""
-    return -p[5] * dv * min(_gain_weight(s, v, p)[0], 1.0)
+@_inline
+def _relative(s, v, dv, T, s0, k_dv):
+    """−k_dv dv min(w, 1), as `idm.relative_speed_term`."""
+    return -k_dv * dv * min(_gain_weight(s, v, T, s0)[0], 1.0)
 
 
-@njit(cache=True, fastmath=True, inline="always")
-def _relative_backward(g, s, v, dv, p, gp):
-    """`_relative`'s gradient times g: returns ∂/∂(s, v, dv), adds ∂/∂(T, s0) to gp[1], gp[2]
-    and writes ∂/∂k_dv into gp[5]. A clamped w or spacing passes no gradient."""
-    w, gap = _gain_weight(s, v, p)
+@_inline
+def _relative_backward(g, s, v, dv, T, s0, k_dv):
+    """`_relative`'s gradient times g: ∂/∂(s, v, dv, T, s0, k_dv). A clamped w or spacing
+    passes no gradient."""
+    w, gap = _gain_weight(s, v, T, s0)
     gs = 0.0
     gv = 0.0
+    g_T = 0.0
+    g_s0 = 0.0
     if w < 1.0:
-        g_w = -p[5] * dv * g
-        g_lin = g_w / gap  # w = (s0 + v T) / gap
-        gp[2] += g_lin
-        gp[1] += g_lin * v
-        gv = g_lin * p[1]
+        g_w = -k_dv * dv * g
+        g_s0 = g_w / gap  # w = (s0 + v T) / gap
+        g_T = g_s0 * v
+        gv = g_s0 * T
         if s > MIN_GAP:
             gs = g_w * (-w / gap)
     else:
         w = 1.0
-    gp[5] = -dv * w * g
-    return gs, gv, -p[5] * w * g
+    return gs, gv, -k_dv * w * g, g_T, g_s0, -dv * w * g
 
 
-@njit(cache=True, fastmath=True, inline="always")
-def _accel(s, v, dv, p, net):
-    """The head's acceleration: IDM, plus the relative-speed term when P = 6."""
-    a = _idm(s, v, dv, p, net.delta)
-    if net.relative_gain:
-        a += _relative(s, v, dv, p)
-    return a
+@_inline
+def _accel(s, v, dv, p, delta, relative_gain):
+    """The head's acceleration from its parameters p [P]: IDM, plus the relative-speed term
+    when P = 6."""
+    k_dv = p[5] if relative_gain else 0.0  # P = 5 has no k_dv
+    v0, T, s0, a, b = p[0], p[1], p[2], p[3], p[4]
+    acc = _idm(s, v, dv, v0, T, s0, a, b, delta)
+    if relative_gain:
+        acc += _relative(s, v, dv, T, s0, k_dv)
+    return acc
 
 
-@njit(cache=True, fastmath=True, inline="always")
-def _accel_backward(g, s, v, dv, p, net, gp):
+@_inline
+def _accel_backward(g, s, v, dv, p, delta, relative_gain, gp):
     """`_accel`'s gradient times g: returns ∂/∂(s, v, dv), writes ∂/∂p into gp [P]."""
-    gs, gv, gdv = _idm_backward(g, s, v, dv, p, net.delta, gp)
-    if net.relative_gain:
-        gs_r, gv_r, gdv_r = _relative_backward(g, s, v, dv, p, gp)
+    k_dv = p[5] if relative_gain else 0.0
+    v0, T, s0, a, b = p[0], p[1], p[2], p[3], p[4]
+    gs, gv, gdv, g_v0, g_T, g_s0, g_a, g_b = _idm_backward(g, s, v, dv, v0, T, s0, a, b, delta)
+    if relative_gain:
+        gs_r, gv_r, gdv_r, g_T_r, g_s0_r, gp[5] = _relative_backward(g, s, v, dv, T, s0, k_dv)
         gs += gs_r
         gv += gv_r
         gdv += gdv_r
+        g_T += g_T_r
+        g_s0 += g_s0_r
+    gp[0] = g_v0
+    gp[1] = g_T
+    gp[2] = g_s0
+    gp[3] = g_a
+    gp[4] = g_b
     return gs, gv, gdv
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@_inline
 def _scratch(net):
     """h, c (zero) and the step's working arrays: z [4H], raw [P], tanh(c) [H]."""
     H = net.b.shape[0] // 4
@@ -279,7 +293,7 @@ def _scratch(net):
     )
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@_inline
 def _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a, out_p, hit):
     """Event i: the observed warm-up, then the closed loop; a collision freezes the event."""
     T = obs_s.shape[1]
@@ -307,13 +321,13 @@ def _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a,
             s, v = _ballistic(s, v, a, obs_vl[i, t], obs_vl[i, t + 1], lim)
 
 
-@njit(cache=True, fastmath=True, nogil=True)
+@njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
 def _rollout_serial(net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a, out_p, hit):
     for i in range(obs_s.shape[0]):
         _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a, out_p, hit)
 
 
-@njit(cache=True, fastmath=True, parallel=True)
+@njit(cache=True, fastmath=True, error_model="numpy", parallel=True)
 def _rollout_parallel(
     net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a, out_p, hit
 ):
@@ -321,26 +335,26 @@ def _rollout_parallel(
         _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a, out_p, hit)
 
 
-@njit(cache=True, fastmath=True, inline="always")
+@_inline
 def _observed_event(i, net, obs_s, obs_v, obs_vl, out_a, out_p):
     state = _scratch(net)
     for t in range(obs_s.shape[1]):
         out_a[i, t] = _net_step(net, obs_s[i, t], obs_v[i, t], obs_vl[i, t], state, out_p[i, t])
 
 
-@njit(cache=True, fastmath=True, nogil=True)
+@njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
 def _observed_serial(net, obs_s, obs_v, obs_vl, out_a, out_p):
     for i in range(obs_s.shape[0]):
         _observed_event(i, net, obs_s, obs_v, obs_vl, out_a, out_p)
 
 
-@njit(cache=True, fastmath=True, parallel=True)
+@njit(cache=True, fastmath=True, error_model="numpy", parallel=True)
 def _observed_parallel(net, obs_s, obs_v, obs_vl, out_a, out_p):
     for i in prange(obs_s.shape[0]):
         _observed_event(i, net, obs_s, obs_v, obs_vl, out_a, out_p)
 
 
-@njit(cache=True, fastmath=True, nogil=True)
+@njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
 def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, gwh, gbh):
     """Summed per-event support loss; its gradient is added to gw, gb, gwh, gbh (float64).
 
@@ -412,7 +426,7 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
                 for j in range(P):
                     ACT[t, j] = _sigmoid(graw[j])
                     PP[t, j] = net.lo[j] + net.span[j] * ACT[t, j]
-                a = _accel(s, v, dv, PP[t], net)
+                a = _accel(s, v, dv, PP[t], net.delta, net.relative_gain)
             if warmup - 1 <= t < T - 1:
                 s, v = _ballistic(s, v, a, obs_vl[e, t], obs_vl[e, t + 1], lim)
         hit = T
@@ -452,7 +466,9 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
             if net.kind == KIND_LSTM:
                 graw[0] = ga * net.accel_limit * (1.0 - ACT[t, 0] * ACT[t, 0])
             else:
-                gs_a, gv_a, gdv_a = _accel_backward(ga, s, v, dv, PP[t], net, graw)
+                gs_a, gv_a, gdv_a = _accel_backward(
+                    ga, s, v, dv, PP[t], net.delta, net.relative_gain, graw
+                )
                 gs += gs_a
                 gv += gv_a + gdv_a  # dv = v − leader
                 for j in range(P):
