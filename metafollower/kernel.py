@@ -1,9 +1,16 @@
-"""The network's closed loop compiled with Numba: the serving path (no gradients).
+"""The network's closed loop compiled with Numba: serving, and the support loss's gradient.
 
 The same computation as `TorchNet` + `simulate.rollout` (tests hold the two to a named
 tolerance), written as one loop per event: a step costs well under a microsecond instead of the few
 dozen array operations (each a few µs of dispatch) of the generic code; the gates' exp runs
-in vectorised loops. Training and adaptation stay on torch, which has the gradients.
+in vectorised loops. `loss_and_grad` is the support loss with its gradient written by hand
+(backpropagation through time) for the plain adaptation steps; whatever differentiates
+through adaptation stays on torch.
+
+Each physical step (the input normalisation, the LSTM cell, the head's linear layer and its
+bounded parameters or the plain LSTM's limited output, IDM with the relative-speed term, the
+ballistic position and speed update) is defined once, its hand-written backward beside it;
+the serving loops and `_loss_and_grad` are made of them.
 
 Arrays are float32 (masks bool); one weight set serves the whole batch [B, T].
 """
@@ -38,8 +45,10 @@ _parallel_lock = threading.Lock()
 
 # Numba counts the references to each array a function binds (an atomic operation per binding)
 # and removes the pairs only over short, exit-free stretches of code, and these loops bind
-# arrays at every step. So error_model="numpy": a zero check on each float division would be
-# an exit (every divisor here is positive by the head's bounds).
+# arrays at every step. So: error_model="numpy", as a zero check on each float division would be
+# an exit (every divisor here is positive by the head's bounds); helpers receive no `Net` and
+# create no views; the exp takes 2^n from a table; and `_loss_and_grad` calls the steps one by
+# one rather than through `_step`, which costs it ~8 reference pairs a step.
 _inline = njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 
 
@@ -111,59 +120,136 @@ def _tanh_inplace(x):
         x[j] = 2.0 / (1.0 + x[j]) - 1.0
 
 
-@_inline
-def _ballistic(s, v, a, leader_now, leader_next, lim):
-    """The next (spacing, speed): limits on a, and a follower braking to standstill stops
-    within the step (as `backend.ballistic_step`)."""
-    a = min(max(a, lim.a_min), lim.a_max)
-    tau = min(v / max(-a, 1e-6), lim.dt) if a < 0.0 else lim.dt  # a stopped car may move off
-    a_tau = a * tau
-    dx = tau * (v + 0.5 * a_tau)
-    return s + 0.5 * lim.dt * (leader_next + leader_now) - dx, max(v + a_tau, 0.0)
+# The physical steps: each forward (the value, all that serving runs) with its hand-written
+# backward beside it (what `_loss_and_grad` runs). A backward takes ∂L/∂(outputs) and gives
+# ∂L/∂(inputs), adding into the weights' gradients; it reads what its forward left in the arrays.
 
 
 @_inline
-def _ballistic_backward(gs_next, gv_next, dt):
-    """∂/∂(s, v, a) of `_ballistic` for ∂L/∂(s', v'), straight through the limits and the stop
-    (as `backend._Ballistic`): the gradient of s' = s + leader − v dt − ½ a dt², v' = v + a dt."""
-    gdx = -gs_next
-    return gs_next, gv_next + gdx * dt, gv_next * dt + gdx * 0.5 * dt * dt
+def _features(scale, shift, s, v, dv, xh):
+    """xh[:3] <- the network's input (s, v, dv), normalised: · scale + shift."""
+    xh[0] = s * scale[0] + shift[0]
+    xh[1] = v * scale[1] + shift[1]
+    xh[2] = dv * scale[2] + shift[2]
 
 
 @_inline
-def _net_step(net, s, v, vl, state, p_out):
-    """One network step of one event: `state` (h, c and scratch) updated in place; p_out [P]
-    gets the IDM parameters."""
-    h, c, z, raw, tc = state
-    H = h.shape[0]
-    w = net.w
-    dv = v - vl
-    x0 = s * net.scale[0] + net.shift[0]
-    x1 = v * net.scale[1] + net.shift[1]
-    x2 = dv * net.scale[2] + net.shift[2]
-    for j in range(4 * H):  # z = [x, h] @ w + b
-        z[j] = net.b[j] + x0 * w[0, j] + x1 * w[1, j] + x2 * w[2, j]
-    for k in range(H):
-        hk = h[k]
+def _features_backward(scale, g0, g1, g2):
+    """∂L/∂(s, v, dv) from ∂L/∂xh[:3]."""
+    return g0 * scale[0], g1 * scale[1], g2 * scale[2]
+
+
+@_inline
+def _cell(w, b, xh, c_prev, gates, c, tc, h):
+    """One LSTM step, as `backend.lstm_cell`: from xh = [x, h_prev] [3 + H] and c_prev [H],
+    writes gates [4H] (i, f, o by sigmoid, g by tanh), c [H], tc = tanh(c) [H] and
+    h = o tanh(c) [H]. c may be c_prev and h may be xh[3:]: serving updates its state in place."""
+    H = c.shape[0]
+    for j in range(4 * H):  # gates = xh @ w + b, w [3 + H, 4H]
+        gates[j] = b[j]
+    for k in range(xh.shape[0]):
+        xk = xh[k]
         for j in range(4 * H):
-            z[j] += hk * w[3 + k, j]
-    _activate_gates(z)
+            gates[j] += xk * w[k, j]
+    _activate_gates(gates)
     for k in range(H):
-        c[k] = z[H + k] * c[k] + z[k] * z[3 * H + k]
+        c[k] = gates[H + k] * c_prev[k] + gates[k] * gates[3 * H + k]
         tc[k] = c[k]
     _tanh_inplace(tc)
     for k in range(H):
-        h[k] = z[2 * H + k] * tc[k]
-    raw[:] = net.bh
+        h[k] = gates[2 * H + k] * tc[k]
+
+
+@_inline
+def _cell_backward(w, xh, c_prev, gates, tc, gh, gc, dz, gw, gb):
+    """`_cell`'s backward: gh, gc = ∂L/∂(h, c) [H] become ∂L/∂(h_prev, c_prev); ∂L/∂(w, b)
+    are added to gw, gb; returns ∂L/∂x (the three inputs). dz [4H] is scratch: ∂L/∂ the gates'
+    pre-activations."""
+    H = gh.shape[0]
     for k in range(H):
+        i_, f_, o_, g_ = gates[k], gates[H + k], gates[2 * H + k], gates[3 * H + k]
+        tck = tc[k]
+        gck = gc[k] + gh[k] * o_ * (1.0 - tck * tck)  # c reaches L also through h = o tanh(c)
+        dz[k] = gck * g_ * i_ * (1.0 - i_)
+        dz[H + k] = gck * c_prev[k] * f_ * (1.0 - f_)
+        dz[2 * H + k] = gh[k] * tck * o_ * (1.0 - o_)
+        dz[3 * H + k] = gck * i_ * (1.0 - g_ * g_)
+        gc[k] = gck * f_
+    for j in range(4 * H):
+        gb[j] += dz[j]
+    gx0 = 0.0
+    gx1 = 0.0
+    gx2 = 0.0
+    for k in range(xh.shape[0]):
+        xk = xh[k]
+        acc = 0.0
+        for j in range(4 * H):
+            gw[k, j] += xk * dz[j]
+            acc += w[k, j] * dz[j]
+        if k == 0:
+            gx0 = acc
+        elif k == 1:
+            gx1 = acc
+        elif k == 2:
+            gx2 = acc
+        else:
+            gh[k - 3] = acc
+    return gx0, gx1, gx2
+
+
+@_inline
+def _head(wh, bh, h, raw):
+    """raw [P] <- h @ wh + bh: the head's pre-activations."""
+    for j in range(raw.shape[0]):
+        raw[j] = bh[j]
+    for k in range(h.shape[0]):
         hk = h[k]
         for j in range(raw.shape[0]):
-            raw[j] += hk * net.wh[k, j]
-    if net.kind == KIND_LSTM:
-        return net.accel_limit * math.tanh(raw[0])
-    for j in range(raw.shape[0]):
-        p_out[j] = net.lo[j] + net.span[j] * _sigmoid(raw[j])
-    return _accel(s, v, dv, p_out, net.delta, net.relative_gain)
+            raw[j] += hk * wh[k, j]
+
+
+@_inline
+def _head_backward(wh, h, graw, gh, gwh, gbh):
+    """From ∂L/∂raw = graw [P]: adds ∂L/∂(wh, bh) to gwh, gbh and ∂L/∂h to gh [H]."""
+    for k in range(h.shape[0]):
+        hk = h[k]
+        acc = gh[k]
+        for j in range(graw.shape[0]):
+            gwh[k, j] += hk * graw[j]
+            acc += wh[k, j] * graw[j]
+        gh[k] = acc
+    for j in range(graw.shape[0]):
+        gbh[j] += graw[j]
+
+
+@_inline
+def _bounded(lo, span, act, p):
+    """The head's parameters p [P] = lo + span · sigmoid(raw), as `idm.squash`; act [P] holds
+    raw and is left holding sigmoid(raw), which the backward reads."""
+    for j in range(act.shape[0]):
+        act[j] = _sigmoid(act[j])
+        p[j] = lo[j] + span[j] * act[j]
+
+
+@_inline
+def _bounded_backward(span, act, g):
+    """g [P]: ∂L/∂p in, ∂L/∂raw out (sigmoid' = sigmoid (1 − sigmoid))."""
+    for j in range(g.shape[0]):
+        g[j] *= span[j] * act[j] * (1.0 - act[j])
+
+
+@_inline
+def _limited(limit, act):
+    """The plain LSTM's acceleration limit · tanh(raw); act[0] holds raw and is left holding
+    tanh(raw), which the backward reads."""
+    act[0] = math.tanh(act[0])
+    return limit * act[0]
+
+
+@_inline
+def _limited_backward(limit, act, ga):
+    """∂L/∂raw from ∂L/∂a = ga."""
+    return ga * limit * (1.0 - act[0] * act[0])
 
 
 @_inline
@@ -278,19 +364,71 @@ def _accel_backward(g, s, v, dv, p, delta, relative_gain, gp):
 
 
 @_inline
+def _ballistic(s, v, a, leader_now, leader_next, lim):
+    """The next (spacing, speed): limits on a, and a follower braking to standstill stops
+    within the step (as `backend.ballistic_step`)."""
+    a = min(max(a, lim.a_min), lim.a_max)
+    tau = min(v / max(-a, 1e-6), lim.dt) if a < 0.0 else lim.dt  # a stopped car may move off
+    a_tau = a * tau
+    dx = tau * (v + 0.5 * a_tau)
+    return s + 0.5 * lim.dt * (leader_next + leader_now) - dx, max(v + a_tau, 0.0)
+
+
+@_inline
+def _ballistic_backward(gs_next, gv_next, dt):
+    """∂L/∂(s, v, a) of `_ballistic` from ∂L/∂(s', v'), straight through the limits and the
+    stop (as `backend._Ballistic`): the gradient of s' = s + leader − v dt − ½ a dt²,
+    v' = v + a dt."""
+    gdx = -gs_next
+    return gs_next, gv_next + gdx * dt, gv_next * dt + gdx * 0.5 * dt * dt
+
+
+# Serving: `_event` and `_observed_event`, one network step at a time through `_step`.
+
+
+@_inline
+def _step(arrays, scalars, s, v, vl, xh, c_prev, gates, c, tc, h, act, p):
+    """One network step at the state (s, v) behind a leader at speed vl: the arrays of `_cell`,
+    act [P] the head's activations, p [P] its parameters (lstm_idm). arrays = (w, b, wh, bh,
+    scale, shift, lo, span) and scalars = (kind, delta, accel_limit, relative_gain) of the
+    `Net`. Returns the commanded acceleration (`_ballistic` applies the limits)."""
+    w, b, wh, bh, scale, shift, lo, span = arrays
+    kind, delta, limit, gain = scalars
+    dv = v - vl
+    _features(scale, shift, s, v, dv, xh)
+    _cell(w, b, xh, c_prev, gates, c, tc, h)
+    _head(wh, bh, h, act)
+    if kind == KIND_LSTM:
+        a = _limited(limit, act)
+    else:
+        _bounded(lo, span, act, p)
+        a = _accel(s, v, dv, p, delta, gain)
+    return a
+
+
+@_inline
 def _scratch(net):
-    """h, c (zero) and the step's working arrays: z [4H], raw [P], tanh(c) [H]."""
+    """A serving event's state and working arrays for `_net_step`: xh = [x, h] [3 + H]
+    (h = xh[3:], from 0), c [H] (from 0), gates [4H], tanh(c) [H], h, head activations [P]."""
     H = net.b.shape[0] // 4
-    h = np.zeros(H, np.float32)
-    c = np.zeros(H, np.float32)
-    z = np.empty(4 * H, np.float32)
+    xh = np.zeros(3 + H, np.float32)
     return (
-        h,
-        c,
-        z,
-        np.empty(net.bh.shape[0], np.float32),
+        xh,
+        np.zeros(H, np.float32),
+        np.empty(4 * H, np.float32),
         np.empty(H, np.float32),
+        xh[3:],
+        np.empty(net.bh.shape[0], np.float32),
     )
+
+
+@_inline
+def _net_step(net, s, v, vl, state, p_out):
+    """`_step` on a serving event's `state`, updated in place; p_out [P] gets the parameters."""
+    xh, c, gates, tc, h, act = state
+    arrays = (net.w, net.b, net.wh, net.bh, net.scale, net.shift, net.lo, net.span)
+    scalars = (net.kind, net.delta, net.accel_limit, net.relative_gain)
+    return _step(arrays, scalars, s, v, vl, xh, c, gates, c, tc, h, act, p_out)
 
 
 @_inline
@@ -362,30 +500,28 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
     autograd computes for `adapt.support_loss`, including its rules: the ballistic step
     passes gradients straight through (as `backend._Ballistic`), a clamped desired gap or
     spacing passes none (as `idm._IDMAccel`), and the steps from a collision on are
-    constants. The weights' own forward is `_net_step` inlined with its intermediates kept.
+    constants. The forward is `_step`'s sequence on rows of the records the backward reads.
     """
     B, T = obs_s.shape
     H = net.b.shape[0] // 4
     P = net.bh.shape[0]
-    w, wh = net.w, net.wh
-    XH = np.empty((T, 3 + H), np.float32)  # the cell's input [x, h_prev] at each step
-    C = np.zeros((T + 1, H), np.float32)  # C[t] = c before step t
+    w, b, wh, bh, lo, span = net.w, net.b, net.wh, net.bh, net.lo, net.span
+    scale, shift = net.scale, net.shift
+    kind, delta, limit, gain = net.kind, net.delta, net.accel_limit, net.relative_gain
+    XH = np.zeros((T + 1, 3 + H), np.float32)  # the cell's input [x, h_prev]; h_t = XH[t + 1, 3:]
+    C = np.zeros((T + 1, H), np.float32)  # C[t] = c before step t (C[0], h_0 stay 0)
     G = np.empty((T, 4 * H), np.float32)  # gate activations i, f, o, g
     TC = np.empty((T, H), np.float32)  # tanh(c) after step t
     ACT = np.empty((T, P), np.float32)  # head activations: sigmoid(raw) or tanh(raw)
-    PP = np.empty((T, P), np.float32)  # head parameters
+    PP = np.zeros((T, P), np.float32)  # head parameters (lstm_idm)
     S = np.empty(T, np.float32)  # the state each step reads
     V = np.empty(T, np.float32)
-    z = np.empty(4 * H, np.float32)
-    tc = np.empty(H, np.float32)
-    h = np.empty(H, np.float32)
     dz = np.empty(4 * H, np.float32)
     gh = np.empty(H, np.float32)
     gc = np.empty(H, np.float32)
     graw = np.empty(P, np.float32)
     total = 0.0
     for e in range(B):
-        h[:] = 0.0
         s = obs_s[e, 0]
         v = obs_v[e, 0]
         for t in range(T):  # forward, as `_event`
@@ -395,38 +531,14 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
             S[t] = s
             V[t] = v
             dv = v - obs_vl[e, t]
-            XH[t, 0] = s * net.scale[0] + net.shift[0]
-            XH[t, 1] = v * net.scale[1] + net.shift[1]
-            XH[t, 2] = dv * net.scale[2] + net.shift[2]
-            XH[t, 3:] = h
-            for j in range(4 * H):
-                z[j] = net.b[j]
-            for k in range(3 + H):
-                xk = XH[t, k]
-                for j in range(4 * H):
-                    z[j] += xk * w[k, j]
-            _activate_gates(z)
-            G[t] = z
-            for k in range(H):
-                C[t + 1, k] = z[H + k] * C[t, k] + z[k] * z[3 * H + k]
-                tc[k] = C[t + 1, k]
-            _tanh_inplace(tc)
-            for k in range(H):
-                TC[t, k] = tc[k]
-                h[k] = z[2 * H + k] * tc[k]
-            for j in range(P):
-                graw[j] = net.bh[j]
-            for k in range(H):
-                for j in range(P):
-                    graw[j] += h[k] * wh[k, j]
-            if net.kind == KIND_LSTM:
-                ACT[t, 0] = math.tanh(graw[0])
-                a = net.accel_limit * ACT[t, 0]
+            _features(scale, shift, s, v, dv, XH[t])
+            _cell(w, b, XH[t], C[t], G[t], C[t + 1], TC[t], XH[t + 1, 3:])
+            _head(wh, bh, XH[t + 1, 3:], ACT[t])
+            if kind == KIND_LSTM:
+                a = _limited(limit, ACT[t])
             else:
-                for j in range(P):
-                    ACT[t, j] = _sigmoid(graw[j])
-                    PP[t, j] = net.lo[j] + net.span[j] * ACT[t, j]
-                a = _accel(s, v, dv, PP[t], net.delta, net.relative_gain)
+                _bounded(lo, span, ACT[t], PP[t])
+                a = _accel(s, v, dv, PP[t], delta, gain)
             if warmup - 1 <= t < T - 1:
                 s, v = _ballistic(s, v, a, obs_vl[e, t], obs_vl[e, t + 1], lim)
         hit = T
@@ -453,7 +565,7 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
         gc[:] = 0.0
         gs_next = 0.0
         gv_next = 0.0
-        for t in range(T - 1, -1, -1):  # backward
+        for t in range(T - 1, -1, -1):  # backward: the forward's calls in reverse
             ga = 0.0
             gs = 0.0
             gv = 0.0
@@ -461,53 +573,18 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
                 gs, gv, ga = _ballistic_backward(gs_next, gv_next, lim.dt)
             if t >= warmup and t < hit and mask[e, t]:
                 gs += d_mse * 2.0 * (S[t] - obs_s[e, t]) / n
-            s, v = S[t], V[t]
-            dv = v - obs_vl[e, t]
-            if net.kind == KIND_LSTM:
-                graw[0] = ga * net.accel_limit * (1.0 - ACT[t, 0] * ACT[t, 0])
+            if kind == KIND_LSTM:
+                gs_a, gv_a, gdv_a = 0.0, 0.0, 0.0
+                graw[0] = _limited_backward(limit, ACT[t], ga)
             else:
-                gs_a, gv_a, gdv_a = _accel_backward(
-                    ga, s, v, dv, PP[t], net.delta, net.relative_gain, graw
-                )
-                gs += gs_a
-                gv += gv_a + gdv_a  # dv = v − leader
-                for j in range(P):
-                    graw[j] *= net.span[j] * ACT[t, j] * (1.0 - ACT[t, j])
-            for k in range(H):
-                hk = G[t, 2 * H + k] * TC[t, k]
-                acc = gh[k]
-                for j in range(P):
-                    gwh[k, j] += hk * graw[j]
-                    acc += wh[k, j] * graw[j]
-                gh[k] = acc
-            for j in range(P):
-                gbh[j] += graw[j]
-            for k in range(H):
-                i_, f_, o_, g_ = G[t, k], G[t, H + k], G[t, 2 * H + k], G[t, 3 * H + k]
-                tck = TC[t, k]
-                gck = gc[k] + gh[k] * o_ * (1.0 - tck * tck)
-                dz[k] = gck * g_ * i_ * (1.0 - i_)
-                dz[H + k] = gck * C[t, k] * f_ * (1.0 - f_)
-                dz[2 * H + k] = gh[k] * tck * o_ * (1.0 - o_)
-                dz[3 * H + k] = gck * i_ * (1.0 - g_ * g_)
-                gc[k] = gck * f_
-            for j in range(4 * H):
-                gb[j] += dz[j]
-            for k in range(3 + H):
-                xk = XH[t, k]
-                acc = 0.0
-                for j in range(4 * H):
-                    gw[k, j] += xk * dz[j]
-                    acc += w[k, j] * dz[j]
-                if k < 3:
-                    if k == 0:
-                        gs += acc * net.scale[0]
-                    elif k == 1:
-                        gv += acc * net.scale[1]
-                    else:
-                        gv += acc * net.scale[2]
-                else:
-                    gh[k - 3] = acc
+                dv = V[t] - obs_vl[e, t]
+                gs_a, gv_a, gdv_a = _accel_backward(ga, S[t], V[t], dv, PP[t], delta, gain, graw)
+                _bounded_backward(span, ACT[t], graw)
+            _head_backward(wh, XH[t + 1, 3:], graw, gh, gwh, gbh)
+            gx0, gx1, gx2 = _cell_backward(w, XH[t], C[t], G[t], TC[t], gh, gc, dz, gw, gb)
+            gs_x, gv_x, gdv_x = _features_backward(scale, gx0, gx1, gx2)
+            gs += gs_a + gs_x
+            gv += gv_a + gv_x + gdv_a + gdv_x  # dv = v − leader
             if t >= warmup:  # s_t, v_t were simulated by step t - 1
                 gs_next = gs
                 gv_next = gv
