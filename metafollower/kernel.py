@@ -3,9 +3,10 @@
 The same computation as `TorchNet` + `simulate.rollout` (tests hold the two to a named
 tolerance), written as one loop per event: a step costs well under a microsecond instead of the few
 dozen array operations (each a few µs of dispatch) of the generic code; the gates' exp runs
-in vectorised loops. `loss_and_grad` is the support loss with its gradient written by hand
-(backpropagation through time) for the plain adaptation steps; whatever differentiates
-through adaptation stays on torch.
+in vectorised loops. `loss_and_grad` is the closed-loop loss with its gradient written by
+hand (backpropagation through time), wherever no second-order gradient is needed: plain
+adaptation, pre-training, first-order meta-training; what differentiates through adaptation
+stays on torch.
 
 Each physical step (the input normalisation, the LSTM cell, the head's linear layer and its
 bounded parameters or the plain LSTM's limited output, IDM with the relative-speed term, the
@@ -43,12 +44,13 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 # kernel (every small batch, so every request) needs no lock and lets go of the GIL.
 _parallel_lock = threading.Lock()
 
-# Numba counts the references to each array a function binds (an atomic operation per binding)
-# and removes the pairs only over short, exit-free stretches of code, and these loops bind
-# arrays at every step. So: error_model="numpy", as a zero check on each float division would be
-# an exit (every divisor here is positive by the head's bounds); helpers receive no `Net` and
-# create no views; the exp takes 2^n from a table; and `_loss_and_grad` calls the steps one by
-# one rather than through `_step`, which costs it ~8 reference pairs a step.
+# Numba counts the references to each array a function binds (an atomic operation each) and
+# prunes the pairs only over short stretches of code without exits, and the loops below bind
+# arrays at every step. What keeps that cost low (each choice measured by counting the increfs):
+# error_model="numpy", as the zero check of each float division is an exit (every divisor
+# here is positive by the head's bounds); step helpers that take arrays and scalars, not the
+# `Net`, and create no views; 2^n from a table in the exp; and `_loss_and_grad` making `_step`'s
+# calls itself: through `_step`, its rows' references cost ~8 more pairs a step.
 _inline = njit(cache=True, fastmath=True, error_model="numpy", inline="always")
 
 
@@ -253,18 +255,6 @@ def _limited_backward(limit, act, ga):
 
 
 @_inline
-def _idm_terms(s, v, dv, T, s0, a, b):
-    """IDM's shared pieces, as `idm._idm_formula`: k = 1 / (2 √(ab)), ∂s*/∂v = T + dv k, the
-    unclamped desired gap s* = s0 + v (T + dv k), the spacing clamped at MIN_GAP and
-    q = max(s*, 0) / that spacing."""
-    k = 1.0 / math.sqrt(4.0 * a * b)
-    ds_dv = T + dv * k
-    desired = s0 + v * ds_dv
-    gap = max(s, MIN_GAP)
-    return k, ds_dv, desired, gap, max(desired, 0.0) / gap
-
-
-@_inline
 def _free_term(v, v0, delta):
     """(v / v0)^δ, by two squarings for the usual δ = 4 (a pow call costs more)."""
     r = v / v0
@@ -272,26 +262,38 @@ def _free_term(v, v0, delta):
 
 
 @_inline
+def _idm_terms(s, v, dv, v0, T, s0, a, b, delta):
+    """IDM's pieces, as `idm._idm_formula`: k = 1 / (2 √(ab)), ∂s*/∂v = T + dv k, the unclamped
+    desired gap s* = s0 + v (T + dv k), the spacing clamped at MIN_GAP, q = max(s*, 0) / that
+    spacing, (v / v0)^δ, and the acceleration's bracket 1 − (v / v0)^δ − q²."""
+    k = 1.0 / math.sqrt(4.0 * a * b)
+    ds_dv = T + dv * k
+    desired = s0 + v * ds_dv
+    gap = max(s, MIN_GAP)
+    q = max(desired, 0.0) / gap
+    free = _free_term(v, v0, delta)
+    return k, ds_dv, desired, gap, q, free, 1.0 - free - q * q
+
+
+@_inline
 def _idm(s, v, dv, v0, T, s0, a, b, delta):
     """IDM acceleration a (1 − (v / v0)^δ − (s* / s)²), as `idm.idm_accel`."""
-    q = _idm_terms(s, v, dv, T, s0, a, b)[4]
-    return a * (1.0 - _free_term(v, v0, delta) - q * q)
+    return a * _idm_terms(s, v, dv, v0, T, s0, a, b, delta)[6]
 
 
 @_inline
 def _idm_backward(g, s, v, dv, v0, T, s0, a, b, delta):
     """`_idm`'s gradient times g: ∂/∂(s, v, dv, v0, T, s0, a, b). The rules of
     `idm._IDMAccel.backward`: a clamped s* or spacing passes no gradient."""
-    k, ds_dv, desired, gap, q = _idm_terms(s, v, dv, T, s0, a, b)
+    k, ds_dv, desired, gap, q, free, bracket = _idm_terms(s, v, dv, v0, T, s0, a, b, delta)
     on = 1.0 if desired > 0.0 else 0.0
-    free = _free_term(v, v0, delta)
     g_q = g * (-2.0 * a * q)  # through −a q²
     g_star = g_q * on / gap  # q = s* / gap
     g_k = g_star * v * dv  # s* = s0 + v T + v dv k
     gs = g_q * (-q / gap) if s > MIN_GAP else 0.0
     gv = -g * a * delta * (v / v0) ** (delta - 1.0) / v0 + g_star * ds_dv
     g_v0 = g * a * delta * free / v0
-    g_a = g * (1.0 - free - q * q) - 0.5 * g_k * k / a
+    g_a = g * bracket - 0.5 * g_k * k / a
     return gs, gv, g_star * v * k, g_v0, g_star * v, g_star, g_a, -0.5 * g_k * k / b
 
 
