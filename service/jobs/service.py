@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 import sys
@@ -19,6 +20,10 @@ from service.models.service import activate_model, active_model, register_model
 from service.orm import Job
 from service.schemas import JobAccepted, JobOut, RetrainIn
 from service.state import AppState
+
+# What a retraining job may set beyond events, output and seed (RetrainIn's fields), by the
+# trainer's option names.
+TRAIN_OPTIONS = ("quick", "meta_iters", "pretrain_iters")
 
 
 class Retrained(BaseModel):
@@ -152,23 +157,13 @@ def _train_in(
     elif not stored:
         raise ValueError("no stored events and no base_events file: nothing to train on")
     scratch = Path(tmp) / "artifact"
-    cmd = [
-        sys.executable,
-        "-m",
-        "trainer",
-        "train",
-        "--events",
-        str(events_path),
-        "--out",
-        str(scratch),
-        "--seed",
-        str(params.get("seed", 0)),
-    ]
-    if params.get("quick"):
-        cmd.append("--quick")
-    for flag in ("meta_iters", "pretrain_iters"):
-        if params.get(flag) is not None:
-            cmd += [f"--{flag.replace('_', '-')}", str(params[flag])]
+    # The trainer's own `train --config FILE`: the job's options by the train command's
+    # option names, so the service never re-states the trainer's command line.
+    options = {"events": str(events_path), "out": str(scratch), "seed": params.get("seed", 0)}
+    options |= {k: params[k] for k in TRAIN_OPTIONS if params.get(k) is not None}
+    config = Path(tmp) / "train.json"
+    config.write_text(json.dumps(options))
+    cmd = [sys.executable, "-m", "trainer", "train", "--config", str(config)]
     proc = subprocess.run(
         cmd, capture_output=True, text=True, check=False, preexec_fn=_die_with_parent
     )
