@@ -100,30 +100,22 @@ class JobQueue:
             "max_backoff": settings.job_backoff_max_ms,
         }
         prefix = settings.queue_prefix
-        self._job = dramatiq.Actor(
-            on_job,
-            broker=self.broker,
-            actor_name=f"{prefix}.run_job",
-            queue_name=self.jobs_queue,
-            priority=0,
-            options={**retry, "time_limit": JOB_TIME_LIMIT_MS},
-        )
-        self._train = dramatiq.Actor(
-            on_job,
-            broker=self.broker,
-            actor_name=f"{prefix}.run_training",
-            queue_name=self.train_queue,
-            priority=0,
-            options={**retry, "time_limit": TRAIN_TIME_LIMIT_MS},
-        )
-        self._chunk = dramatiq.Actor(
-            on_chunk,
-            broker=self.broker,
-            actor_name=f"{prefix}.run_chunk",
-            queue_name=self.fleet_queue,
-            priority=10,  # a worker holding a job and a chunk runs the job first
-            options={**retry, "time_limit": JOB_TIME_LIMIT_MS},
-        )
+
+        def actor(fn, name: str, queue: str, priority: int, limit_ms: int) -> dramatiq.Actor:
+            options = {**retry, "time_limit": limit_ms}
+            return dramatiq.Actor(
+                fn,
+                broker=self.broker,
+                actor_name=f"{prefix}.{name}",
+                queue_name=queue,
+                priority=priority,
+                options=options,
+            )
+
+        self._job = actor(on_job, "run_job", self.jobs_queue, 0, JOB_TIME_LIMIT_MS)
+        self._train = actor(on_job, "run_training", self.train_queue, 0, TRAIN_TIME_LIMIT_MS)
+        # a worker holding a job and a chunk runs the job first
+        self._chunk = actor(on_chunk, "run_chunk", self.fleet_queue, 10, JOB_TIME_LIMIT_MS)
 
     @property
     def in_process(self) -> bool:
