@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.common import ROOT
+from trainer.report import code_version
 
 DEFAULT_ARTIFACT = ROOT / "service" / "artifacts" / "default"
 
@@ -137,6 +138,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     report = {
         "command": "python -m bench.distributed "
         + " ".join(sys.argv[1:] if argv is None else argv),
+        **code_version(),  # which code made the figures
         "load_average_before": load,
         "load_average_after": os.getloadavg(),
         "cpus": os.cpu_count(),

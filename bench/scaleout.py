@@ -31,6 +31,7 @@ import numpy as np
 from sqlalchemy import create_engine, insert, select, text
 
 from bench.common import ROOT, stats
+from trainer.report import code_version
 
 POSTGRES = os.environ.get(
     "METAFOLLOWER_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/postgres"
@@ -312,6 +313,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     }
     report: dict[str, Any] = {
         "command": "python -m bench.scaleout " + " ".join(sys.argv[1:] if argv is None else argv),
+        **code_version(),  # which code made the figures
         "cpus": os.cpu_count(),
         "load_average_before": os.getloadavg(),
     }
