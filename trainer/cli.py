@@ -233,7 +233,7 @@ def cmd_synth(args: argparse.Namespace) -> None:
 def cmd_train(args: argparse.Namespace) -> None:
     import torch
 
-    from metafollower.artifact import DataSummary, save_artifact
+    from metafollower.artifact import DataSummary
     from metafollower.synthetic import generate
     from trainer.evaluate import preset
     from trainer.training import train_network
@@ -273,30 +273,16 @@ def cmd_train(args: argparse.Namespace) -> None:
     if not share.is_main:
         return  # rank 0 writes the artifact
     info = trained.info
-    model, inner_lrs = trained.model, trained.inner_lrs
     print(f"pooled IDM: {trained.pooled_idm}; pre-trained: {info['pretrain_final_loss']:.2f} m²")
     curve = ", ".join(f"{it}: {v:.2f}" for it, v in info["meta_validation"])
     print(f"meta-validation (outer step: m²): {curve}; kept step {info['meta_best_iteration']}")
     final = dict(info["meta_validation"]).get(info["meta_best_iteration"])
-    training = {
-        "config": tc.to_dict(),
-        "seed": args.seed,
-        "pooled_idm": trained.pooled_idm,
-        "pretrain_loss_last": info["pretrain_final_loss"],
-        "meta_train_drivers": info["meta_train_drivers"],
-        "meta_validation_drivers": info["meta_validation_drivers"],
-        "meta_validation": info["meta_validation"],
-        "meta_best_iteration": info["meta_best_iteration"],
-        "inner_rates": (
-            {n: r.flatten().tolist() for n, r in inner_lrs.items()} if inner_lrs else None
-        ),
-        # the rates (and weights) are the start's unless an outer step after 0 was kept
-        "meta_trained": info["meta_best_iteration"] not in (None, 0),
-        "seconds": time.perf_counter() - started,
-        "meta_seconds": info["meta_seconds"],
-        "ranks": share.world,
-        "command": "python -m trainer " + shlex.join(sys.argv[1:]),
-    }
+    training = trained.training_record(
+        seed=args.seed,
+        seconds=time.perf_counter() - started,
+        ranks=share.world,
+        command="python -m trainer " + shlex.join(sys.argv[1:]),
+    )
     start = dict(info["meta_validation"]).get(0)
     metrics: dict[str, Any] = {
         "pooled_idm_spacing_mse": info.get("pooled_idm_spacing_mse"),
@@ -306,14 +292,8 @@ def cmd_train(args: argparse.Namespace) -> None:
     }
     if metrics_rows is not None:
         metrics["evaluation"] = {"report": args.metrics, "rows": metrics_rows}
-    manifest = save_artifact(
-        args.out,
-        model,
-        trained.config.adapt,
-        data=DataSummary.of(events, source=source),
-        training=training,
-        metrics=metrics,
-        inner_lrs=inner_lrs,
+    manifest = trained.save(
+        args.out, data=DataSummary.of(events, source=source), training=training, metrics=metrics
     )
     print(f"wrote {args.out} ({manifest.version}) in {training['seconds']:.0f} s")
 

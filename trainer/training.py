@@ -7,6 +7,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from functools import partial
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -22,6 +23,7 @@ from metafollower.adapt import (
     per_driver,
     support_loss,
 )
+from metafollower.artifact import DataSummary, Manifest, save_artifact
 from metafollower.backend import to_numpy
 from metafollower.events import Event
 from metafollower.idm import HEAD_BOUNDS, IDMParams
@@ -549,6 +551,47 @@ class TrainedNetwork:
     def adapter(self) -> Adapter:
         """Personalisation from the meta-trained start, as the artifact of it will run it."""
         return Adapter(self.model, self.meta_init(), self.config.adapt, self.inner_lrs)
+
+    def training_record(self, *, seed: int, **extra: Any) -> dict[str, Any]:
+        """The manifest's training section: the recipe as trained and how the run went."""
+        info = self.info
+        inner_lrs = self.inner_lrs
+        return {
+            "config": self.config.to_dict(),
+            "seed": seed,
+            "pooled_idm": self.pooled_idm,
+            "pretrain_loss_last": info["pretrain_final_loss"],
+            "meta_train_drivers": info["meta_train_drivers"],
+            "meta_validation_drivers": info["meta_validation_drivers"],
+            "meta_validation": info["meta_validation"],
+            "meta_best_iteration": info["meta_best_iteration"],
+            "inner_rates": (
+                {n: r.flatten().tolist() for n, r in inner_lrs.items()} if inner_lrs else None
+            ),
+            # the rates (and weights) are the start's unless an outer step after 0 was kept
+            "meta_trained": info["meta_best_iteration"] not in (None, 0),
+            "meta_seconds": info["meta_seconds"],
+            **extra,
+        }
+
+    def save(
+        self,
+        out: str | Path,
+        *,
+        data: DataSummary,
+        training: dict[str, Any],
+        metrics: dict[str, Any],
+    ) -> Manifest:
+        """Write the artifact: the network, its inner loop (`config.adapt`) and rates."""
+        return save_artifact(
+            out,
+            self.model,
+            self.config.adapt,
+            data=data,
+            training=training,
+            metrics=metrics,
+            inner_lrs=self.inner_lrs,
+        )
 
 
 def train_network(
