@@ -65,7 +65,8 @@ def markdown(r: dict[str, Any]) -> str:
         f"Machine: {r['machine']}",
         "",
         "Every figure below was measured by this run, on servers started in child processes as",
-        "a user starts them (uvicorn), on this machine (2 cores, shared with other work).",
+        "a user starts them (uvicorn), on this machine (2 cores; the load section gives the load",
+        "average before and after each run: anything else running shows there).",
         "",
     ]
     broken = [k for k, v in r.items() if isinstance(v, dict) and "error" in v]
