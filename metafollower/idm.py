@@ -31,15 +31,16 @@ GHR_BOUNDS: dict[str, tuple[float, float]] = {
 # linear response to the speed difference that GHR-like data reward (see `relative_speed_term`).
 HEAD_PARAM_NAMES = (*IDM_PARAM_NAMES, "k_dv")
 # Its bounds: physical ranges of a car's behaviour, narrower than the calibration's where the
-# calibration's edges are not physical (T = 0.1 s is no gap). a's floor is a trade-off: a also
-# sets IDM's pull towards the desired gap, and these data want a soft one (at 0.3 m/s² 78–84 %
-# of the steps sit on the floor; at 0.1 none, with a lower error: reports/ablation.md), but a
-# population model trained with a ≥ 0.1 no longer settles within 120 s from twice its gap.
+# calibration's edges are not physical (T = 0.1 s is no gap). a also sets IDM's pull towards
+# the desired gap, and these data want a soft one (with a floor of 0.3 m/s² 78–84 % of the
+# steps sat on it; reports/ablation.md); a soft pull alone settles too slowly behind a steady
+# leader, so training adds a settling term (`trainer.training.settling_grads`) that firms it
+# where the leader is steady.
 HEAD_BOUNDS: dict[str, tuple[float, float]] = {
     "v0": (30.0, 45.0),  # above the data's speeds: below them IDM has no equilibrium
     "T": (0.3, 4.0),
     "s0": (0.5, 10.0),
-    "a": (0.3, 4.0),
+    "a": (0.1, 4.0),
     "b": (0.5, 6.0),
     "k_dv": (0.0, 2.0),
 }

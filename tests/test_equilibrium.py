@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -77,3 +78,34 @@ def test_bundled_artifact_settles_before_and_after_adaptation(speed: float, synt
         outcome = Adapter.of(art).personalize(events)
         adapted = apply_delta(meta, outcome.delta)  # served or not: it must settle either way
         _check_settles(art.model, adapted, speed)
+
+
+def test_settling_term_firms_a_soft_pull_without_moving_the_gap(small_model: CarFollower) -> None:
+    from trainer.training import settling_batch, settling_grads
+
+    cfg = small_model.config
+    names = list(cfg.bounds)
+    with torch.no_grad():  # a soft pull (a near its floor) and strong damping: a slow creep
+        small_model.b_head[names.index("a")] = -4.0
+        small_model.b_head[names.index("k_dv")] = 3.0
+    params = _weights(small_model)
+    gap = equilibrium_gap_of(small_model, params, 20.0)
+    before = settle(small_model, Weights.of(params), speed=20.0, start_gap=2.0 * gap)
+    rng = np.random.default_rng(0)
+    batch = settling_batch(small_model, params, rng)
+    assert batch is not None and batch.mask.sum(1).min() == round(70.0 / cfg.dt)
+    opt = torch.optim.Adam(small_model.parameters(), lr=0.05)
+    for _ in range(30):
+        params = _weights(small_model)
+        grads = settling_grads(small_model, params, rng, weight=1.0)
+        assert grads is not None
+        b_head = grads[[n for n, _ in small_model.named_parameters()].index("b_head")]
+        assert float(b_head[[names.index(n) for n in cfg.static_params]].abs().max()) == 0.0
+        for p, g in zip(small_model.parameters(), grads, strict=True):
+            p.grad = g
+        opt.step()
+    params = _weights(small_model)
+    after = settle(small_model, Weights.of(params), speed=20.0, start_gap=2.0 * gap)
+    assert equilibrium_gap_of(small_model, params, 20.0) == pytest.approx(gap, rel=1e-6)
+    assert after.drift < 0.5 * before.drift, (before, after)
+    assert settling_grads(small_model, params, rng, weight=0.0) is None

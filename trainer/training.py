@@ -27,7 +27,7 @@ from metafollower.artifact import DataSummary, Manifest, save_artifact
 from metafollower.backend import to_numpy
 from metafollower.events import Event
 from metafollower.idm import HEAD_BOUNDS, IDMParams
-from metafollower.model import CarFollower, ModelConfig, ModelKind
+from metafollower.model import CarFollower, ModelConfig, ModelKind, equilibrium_gap_of
 from metafollower.personalize import Adapter, adaptation_batch, start_of
 from metafollower.simulate import Batch, spacing_mse
 from trainer.distributed import RowLayout, TaskShare
@@ -56,6 +56,11 @@ class TrainConfig:
     meta_validation_share: float = 0.15  # drivers held out to pick the best MAML step
     rate_lr: float = 2e-2  # Meta-SGD: Adam rate of the log inner rates
     outer_clip: float = 10.0
+    # Settling: weight of the spacing error, over the tail of 120 s rollouts behind steady
+    # leaders, against the driver's own equilibrium gap (0: off). The data alone reward a soft
+    # gap pull that settles too slowly; this term asks for a firm one only where the leader is
+    # steady, so the LSTM can keep the transient response soft (see `settling_batch`).
+    settle_weight: float = 0.3
     first_order: bool = True  # on the compiled loop; False: second order on torch
     # the inner loop of MetaFollower (LSTM-IDM): the driver's own head parameters, learned rates
     adapt: AdaptConfig = field(
@@ -165,8 +170,11 @@ def pretrain(
         batch = arrays.index(_sample(rng, n, min(config.pretrain_batch, n)).numpy())
         params = {name: p.detach() for name, p in model.named_parameters()}
         value, grads = compiled_loss_and_grads(model, params, batch, "spacing_mse", names)
-        for p, g in zip(model.parameters(), grads, strict=True):
-            p.grad = g
+        settle = settling_grads(model, params, rng, config.settle_weight)
+        for p, g, extra in zip(
+            model.parameters(), grads, settle or [0.0] * len(grads), strict=True
+        ):
+            p.grad = g + extra
         _clip_and_step(list(model.parameters()), opt, config.outer_clip)
         sched.step()
         losses.append(value)
@@ -215,6 +223,12 @@ def pretrain_with_driver_biases(
                 totals[name] += g / k
             offset_grad[i] = grads[names.index("b_head")] / k
             values.append(value)
+        own = shared | {"b_head": shared["b_head"] + offsets[i].detach()}  # the last driver's
+        settle = settling_grads(model, own, rng, config.settle_weight)
+        for name, g in zip(names, settle or [], strict=False):
+            totals[name] += g
+            if name == "b_head":
+                offset_grad[i] += g
         for name, p in model.named_parameters():
             p.grad = totals[name]
         offsets.grad = offset_grad
@@ -226,6 +240,55 @@ def pretrain_with_driver_biases(
             model.b_head.add_(mean)
         losses.append(float(np.mean(values)))
     return losses
+
+
+SETTLE_SECONDS = 120.0  # the rollout a settling check runs (tests/test_equilibrium.py)
+SETTLE_TAIL_SECONDS = 70.0  # scored: the last 70 s, i.e. settled within 50 s
+SETTLE_STARTS = (0.5, 2.0)  # start gap / equilibrium gap
+
+
+def settling_batch(
+    model: CarFollower, params: Params, rng: np.random.Generator, *, speeds: int = 3
+) -> Batch | None:
+    """Steady leaders at random speeds (8–28 m/s), the follower starting at half and twice
+    the driver's equilibrium gap at the leader's speed; the target spacing over the scored
+    tail is that gap (NumPy arrays, for the compiled loop). None where the driver has none."""
+    dt = model.config.dt
+    n = round(SETTLE_SECONDS / dt) + model.config.history
+    tail = n - round(SETTLE_TAIL_SECONDS / dt)
+    rows = []
+    for v in rng.uniform(8.0, 28.0, size=speeds):
+        gap = equilibrium_gap_of(model, params, float(v))
+        if not math.isfinite(gap):
+            return None
+        for factor in SETTLE_STARTS:
+            spacing = np.full(n, gap, np.float32)
+            spacing[: model.config.history] = factor * gap
+            rows.append((spacing, np.full(n, v, np.float32)))
+    mask = np.zeros((len(rows), n), bool)
+    mask[:, tail:] = True
+    s = np.stack([r[0] for r in rows])
+    v = np.stack([r[1] for r in rows])
+    return Batch(s, v, v.copy(), np.zeros_like(s), mask, dt)
+
+
+def settling_grads(
+    model: CarFollower, params: Params, rng: np.random.Generator, weight: float
+) -> list[torch.Tensor] | None:
+    """`weight` × the settling loss's gradient (every named parameter, in order), with none
+    for the static head outputs: the gap a driver settles at is the data's to set, only how
+    fast it gets there is this term's."""
+    if weight <= 0 or model.config.kind != "lstm_idm":  # a plain LSTM has no equilibrium gap
+        return None
+    batch = settling_batch(model, params, rng)
+    if batch is None:
+        return None
+    names = [n for n, _ in model.named_parameters()]
+    _, grads = compiled_loss_and_grads(model, params, batch, "spacing_mse", names)
+    dynamic = model.get_buffer("head_mask")
+    return [
+        g * weight * (dynamic if n == "b_head" else 1.0) for n, g in zip(names, grads, strict=True)
+    ]
 
 
 def _clip_and_step(
@@ -295,6 +358,13 @@ def meta_train(
         loss = support_loss(model, fast, query).mean()
         opt.zero_grad()
         loss.backward()
+        start = {n: p.detach() for n, p in model.named_parameters()}
+        for p, g in zip(
+            model.parameters(),
+            settling_grads(model, start, rng, config.settle_weight) or [],
+            strict=False,
+        ):
+            p.grad = g if p.grad is None else p.grad + g
         history["grad_norm"].append(_clip_and_step(weights, opt, config.outer_clip))
         history["query_loss"].append(float(loss.detach()))
         history["support_before"].append(before[0] if before else math.nan)
@@ -374,6 +444,9 @@ def meta_train_first_order(
                 rate_total[n] += c / D
             q_losses.append(value)
             s_losses.append(first)
+        settle = settling_grads(model, params, rng, config.settle_weight)
+        for n, g in zip(names, settle or [], strict=False):
+            total[n] += g
         for n, p in model.named_parameters():
             p.grad = total[n].to(p.dtype)
         if rates is not None:
