@@ -171,10 +171,10 @@ def pretrain(
         params = {name: p.detach() for name, p in model.named_parameters()}
         value, grads = compiled_loss_and_grads(model, params, batch, "spacing_mse", names)
         settle = settling_grads(model, params, rng, config.settle_weight)
-        for p, g, extra in zip(
-            model.parameters(), grads, settle or [0.0] * len(grads), strict=True
-        ):
-            p.grad = g + extra
+        if settle is not None:
+            grads = [g + extra for g, extra in zip(grads, settle, strict=True)]
+        for p, g in zip(model.parameters(), grads, strict=True):
+            p.grad = g
         _clip_and_step(list(model.parameters()), opt, config.outer_clip)
         sched.step()
         losses.append(value)
