@@ -13,7 +13,7 @@ from typing import Any
 import httpx
 import numpy as np
 
-from bench.common import server
+from bench.common import fresh_sqlite, server
 from metafollower.events import Event, group_by_driver, read_events
 from trainer.evaluate import vehicle_folds
 from trainer.training import split_support_query
@@ -55,7 +55,7 @@ def run(events_path: Path, *, artifact: Path, work: Path, seed: int) -> dict[str
     events = read_events(events_path)
     split = vehicle_folds(group_by_driver(events), 5, seed=seed)[0]
     db = work / "bench-api.db"
-    db.unlink(missing_ok=True)
+    fresh_sqlite(db)
     rows = []
     with (
         server(db, env={"METAFOLLOWER_ARTIFACT": str(artifact)}) as (url, _),

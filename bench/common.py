@@ -40,6 +40,13 @@ def repeat(fn: Callable[[], Any], *, n: int, warmup: int = 2) -> list[float]:
     return times
 
 
+def fresh_sqlite(path: Path) -> None:
+    """Remove a database file and its WAL and shared-memory siblings: a run killed midway
+    leaves them behind, and SQLite pairs a new file with a stale -shm as a disk I/O error."""
+    for suffix in ("", "-wal", "-shm"):
+        Path(f"{path}{suffix}").unlink(missing_ok=True)
+
+
 @contextmanager
 def server(db_path: Path, *, env: dict[str, str] | None = None) -> Iterator[tuple[str, int]]:
     """The service on SQLite at db_path (one uvicorn worker, as the README starts it)."""

@@ -15,7 +15,7 @@ import httpx
 import numpy as np
 import torch
 
-from bench.common import ROOT, load, repeat, server, stats
+from bench.common import ROOT, fresh_sqlite, load, repeat, server, stats
 from metafollower import inference
 from metafollower.artifact import load_artifact
 from metafollower.model import CompiledNet, TorchNet
@@ -128,7 +128,7 @@ def _wrk(url: str, path: str, body_file: Path, *, clients: int, seconds: int) ->
 
 def over_http(*, work: Path, quick: bool) -> dict[str, Any]:
     db = work / "bench-http.db"
-    db.unlink(missing_ok=True)
+    fresh_sqlite(db)
     events = json.loads((EXAMPLES / "events.json").read_text())
     history = json.loads((EXAMPLES / "history.json").read_text())
     rollout_body = json.loads((EXAMPLES / "rollout.json").read_text())

@@ -11,7 +11,7 @@ import httpx
 import torch
 from sqlalchemy import insert
 
-from bench.common import ROOT, rss_bytes, server
+from bench.common import ROOT, fresh_sqlite, rss_bytes, server
 from metafollower.adapt import adapted_names
 from metafollower.artifact import load_artifact
 from metafollower.synthetic import generate
@@ -34,7 +34,7 @@ def run(*, work: Path, drivers: int, quick: bool) -> dict[str, Any]:
     }
     delta_bytes, digest = pack_delta(delta)
     db_path = work / "bench-storage.db"
-    db_path.unlink(missing_ok=True)
+    fresh_sqlite(db_path)
     url = f"sqlite:///{db_path}"
     upgrade(url)
     db = Database(url)

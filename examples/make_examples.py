@@ -10,6 +10,10 @@ from metafollower.synthetic import generate
 
 HERE = Path(__file__).resolve().parent
 CAUTIOUS = IDMParams(v0=26.0, T=2.4, s0=5.0, a=0.7, b=1.2)
+# events uploaded; one more is the held-out history. 16 give the guard 4 held-out events: with
+# 12 (3 held out) the bundled artifact's delta was refused although it cut the support error
+# from 284 to 45 m², the 3 newest events being ones the population model already fits
+UPLOADED = 16
 
 
 def _round(values) -> list[float]:
@@ -17,7 +21,7 @@ def _round(values) -> list[float]:
 
 
 def main() -> None:
-    events = generate(drivers=1, events_per_driver=13, seed=21, driver=CAUTIOUS)
+    events = generate(drivers=1, events_per_driver=UPLOADED + 1, seed=21, driver=CAUTIOUS)
     upload = {
         "events": [
             {
@@ -27,10 +31,10 @@ def main() -> None:
                 "follower_speed": _round(e.follower_speed),
                 "leader_speed": _round(e.leader_speed),
             }
-            for i, e in enumerate(events[:12])
+            for i, e in enumerate(events[:UPLOADED])
         ]
     }
-    held_out = events[12]
+    held_out = events[UPLOADED]
     history = {
         "dt": held_out.dt,
         "spacing": _round(held_out.spacing[:10]),
