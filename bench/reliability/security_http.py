@@ -113,12 +113,14 @@ def shared_rate_limit(work: Path, url: str, *, label: str, n: int = 60) -> dict[
                     sv.start()
                 if key == "count":
                     codes = []
+                    refusal = None  # the last 429: its headers are what a client acts on
                     t0 = time.perf_counter()
                     for i in range(n):
                         with httpx.Client(base_url=servers[i % 2].url, timeout=30) as c:
-                            codes.append(c.get("/v1/models", headers=A).status_code)
+                            r = c.get("/v1/models", headers=A)
+                        codes.append(r.status_code)
+                        refusal = r if r.status_code == 429 else refusal
                     took = time.perf_counter() - t0
-                    last = httpx.get(f"{servers[0].url}/v1/models", headers=A, timeout=30)
                     out[storage] = {
                         "seconds": round(took, 1),
                         # what a token bucket of 20 refilling 20/minute allows in that time
@@ -126,8 +128,9 @@ def shared_rate_limit(work: Path, url: str, *, label: str, n: int = 60) -> dict[
                         "answered": codes.count(200),
                         "refused_429": codes.count(429),
                         "other": len(codes) - codes.count(200) - codes.count(429),
-                        "retry_after": last.headers.get("retry-after"),
-                        "problem_json": last.headers.get("content-type", "").startswith(
+                        "retry_after": refusal.headers.get("retry-after") if refusal else None,
+                        "problem_json": refusal is not None
+                        and refusal.headers.get("content-type", "").startswith(
                             "application/problem+json"
                         ),
                     }
