@@ -98,14 +98,14 @@ def test_settling_term_firms_a_soft_pull_without_moving_the_gap(small_model: Car
     for _ in range(30):
         params = _weights(small_model)
         grads = settling_grads(small_model, params, rng, weight=1.0)
-        assert grads is not None
-        b_head = grads[[n for n, _ in small_model.named_parameters()].index("b_head")]
+        assert grads
+        b_head = grads["b_head"]
         assert float(b_head[[names.index(n) for n in cfg.static_params]].abs().max()) == 0.0
-        for p, g in zip(small_model.parameters(), grads, strict=True):
-            p.grad = g
+        for n, p in small_model.named_parameters():
+            p.grad = grads[n]
         opt.step()
     params = _weights(small_model)
     after = settle(small_model, Weights.of(params), speed=20.0, start_gap=2.0 * gap)
     assert equilibrium_gap_of(small_model, params, 20.0) == pytest.approx(gap, rel=1e-6)
     assert after.drift < 0.5 * before.drift, (before, after)
-    assert settling_grads(small_model, params, rng, weight=0.0) is None
+    assert settling_grads(small_model, params, rng, weight=0.0) == {}

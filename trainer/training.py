@@ -171,10 +171,8 @@ def pretrain(
         params = {name: p.detach() for name, p in model.named_parameters()}
         value, grads = compiled_loss_and_grads(model, params, batch, "spacing_mse", names)
         settle = settling_grads(model, params, rng, config.settle_weight)
-        if settle is not None:
-            grads = [g + extra for g, extra in zip(grads, settle, strict=True)]
-        for p, g in zip(model.parameters(), grads, strict=True):
-            p.grad = g
+        for (name, p), g in zip(model.named_parameters(), grads, strict=True):
+            p.grad = g + settle[name] if name in settle else g
         _clip_and_step(list(model.parameters()), opt, config.outer_clip)
         sched.step()
         losses.append(value)
@@ -224,8 +222,7 @@ def pretrain_with_driver_biases(
             offset_grad[i] = grads[names.index("b_head")] / k
             values.append(value)
         own = shared | {"b_head": shared["b_head"] + offsets[i].detach()}  # the last driver's
-        settle = settling_grads(model, own, rng, config.settle_weight)
-        for name, g in zip(names, settle or [], strict=False):
+        for name, g in settling_grads(model, own, rng, config.settle_weight).items():
             totals[name] += g
             if name == "b_head":
                 offset_grad[i] += g
@@ -253,42 +250,38 @@ def settling_batch(
     """Steady leaders at random speeds (8–28 m/s), the follower starting at half and twice
     the driver's equilibrium gap at the leader's speed; the target spacing over the scored
     tail is that gap (NumPy arrays, for the compiled loop). None where the driver has none."""
-    dt = model.config.dt
-    n = round(SETTLE_SECONDS / dt) + model.config.history
-    tail = n - round(SETTLE_TAIL_SECONDS / dt)
-    rows = []
-    for v in rng.uniform(8.0, 28.0, size=speeds):
-        gap = equilibrium_gap_of(model, params, float(v))
-        if not math.isfinite(gap):
-            return None
-        for factor in SETTLE_STARTS:
-            spacing = np.full(n, gap, np.float32)
-            spacing[: model.config.history] = factor * gap
-            rows.append((spacing, np.full(n, v, np.float32)))
-    mask = np.zeros((len(rows), n), bool)
-    mask[:, tail:] = True
-    s = np.stack([r[0] for r in rows])
-    v = np.stack([r[1] for r in rows])
-    return Batch(s, v, v.copy(), np.zeros_like(s), mask, dt)
+    cfg = model.config
+    n = round(SETTLE_SECONDS / cfg.dt) + cfg.history
+    v = np.repeat(rng.uniform(8.0, 28.0, size=speeds), len(SETTLE_STARTS))  # [B]
+    gap = np.array([equilibrium_gap_of(model, params, float(x)) for x in v])
+    if not np.isfinite(gap).all():
+        return None
+    spacing = np.repeat(gap[:, None], n, axis=1).astype(np.float32)  # [B, n]
+    spacing[:, : cfg.history] *= np.tile(SETTLE_STARTS, speeds)[:, None]
+    speed = np.repeat(v[:, None], n, axis=1).astype(np.float32)
+    mask = np.zeros(spacing.shape, bool)
+    mask[:, n - round(SETTLE_TAIL_SECONDS / cfg.dt) :] = True
+    return Batch(spacing, speed, speed.copy(), np.zeros_like(spacing), mask, cfg.dt)
 
 
 def settling_grads(
     model: CarFollower, params: Params, rng: np.random.Generator, weight: float
-) -> list[torch.Tensor] | None:
-    """`weight` × the settling loss's gradient (every named parameter, in order), with none
+) -> Params:
+    """`weight` × the settling loss's gradient by parameter name (empty when off), with none
     for the static head outputs: the gap a driver settles at is the data's to set, only how
     fast it gets there is this term's."""
     if weight <= 0 or model.config.kind != "lstm_idm":  # a plain LSTM has no equilibrium gap
-        return None
+        return {}
     batch = settling_batch(model, params, rng)
     if batch is None:
-        return None
+        return {}
     names = [n for n, _ in model.named_parameters()]
     _, grads = compiled_loss_and_grads(model, params, batch, "spacing_mse", names)
     dynamic = model.get_buffer("head_mask")
-    return [
-        g * weight * (dynamic if n == "b_head" else 1.0) for n, g in zip(names, grads, strict=True)
-    ]
+    return {
+        n: g * weight * (dynamic if n == "b_head" else 1.0)
+        for n, g in zip(names, grads, strict=True)
+    }
 
 
 def _clip_and_step(
@@ -359,11 +352,8 @@ def meta_train(
         opt.zero_grad()
         loss.backward()
         start = {n: p.detach() for n, p in model.named_parameters()}
-        for p, g in zip(
-            model.parameters(),
-            settling_grads(model, start, rng, config.settle_weight) or [],
-            strict=False,
-        ):
+        for n, g in settling_grads(model, start, rng, config.settle_weight).items():
+            p = model.get_parameter(n)
             p.grad = g if p.grad is None else p.grad + g
         history["grad_norm"].append(_clip_and_step(weights, opt, config.outer_clip))
         history["query_loss"].append(float(loss.detach()))
@@ -444,8 +434,7 @@ def meta_train_first_order(
                 rate_total[n] += c / D
             q_losses.append(value)
             s_losses.append(first)
-        settle = settling_grads(model, params, rng, config.settle_weight)
-        for n, g in zip(names, settle or [], strict=False):
+        for n, g in settling_grads(model, params, rng, config.settle_weight).items():
             total[n] += g
         for n, p in model.named_parameters():
             p.grad = total[n].to(p.dtype)
