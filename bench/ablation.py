@@ -86,6 +86,7 @@ def main() -> None:
         "seconds": time.perf_counter() - t0, "best_iteration": info["meta_best_iteration"],
         **{f"{k}_mean": float(np.mean(v)) for k, v in rows.items()},
         **{f"{k}_median": float(np.median(v)) for k, v in rows.items()},
+        "per_driver": {k: dict(zip(split.test, v, strict=True)) for k, v in rows.items()},
     }))  # fmt: skip
 
 

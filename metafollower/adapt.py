@@ -23,8 +23,9 @@ from metafollower.simulate import MAX_ACCEL, MAX_DECEL, Batch, spacing_mse
 Params = dict[str, torch.Tensor]
 HEAD = ("w_head", "b_head")  # the layer that outputs the IDM parameters
 # What the inner loop moves: every weight, the head, or the head's bias alone: the driver's
-# own IDM parameters (v0, T, s0 exactly; a, b, k_dv as offsets of what the LSTM varies).
-AdaptScope = Literal["all", "head", "bias"]
+# own IDM parameters (v0, T, s0 exactly; a, b, k_dv as offsets of what the LSTM varies);
+# "biases" adds the LSTM's gate biases: a constant driver context entering every gate.
+AdaptScope = Literal["all", "head", "bias", "biases"]
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,9 @@ class AdaptConfig:
     # newest share of a driver's events held out to accept a delta (0: none held out, none
     # activated); not to be confused with training's meta_validation_share (whole drivers)
     validation_share: float = 0.25
+    # the guard refuses a delta only if its held-out error exceeds (1 + guard_tolerance) × the
+    # error of what is served: 0 refuses any increase; larger values catch divergence only
+    guard_tolerance: float = 0.0
 
 
 def adapted_names(model: CarFollower, scope: AdaptScope) -> list[str]:
@@ -50,6 +54,8 @@ def adapted_names(model: CarFollower, scope: AdaptScope) -> list[str]:
     names = [n for n, _ in model.named_parameters()]
     if scope == "bias":
         return ["b_head"]
+    if scope == "biases":
+        return ["b_gates", "b_head"]
     return [n for n in names if n in HEAD] if scope == "head" else names
 
 

@@ -31,11 +31,12 @@ from metafollower.model import CarFollower, ModelConfig
 
 INNER_LR_PREFIX = "inner_lr."  # Meta-SGD rates share the weights file
 FORMAT = "metafollower-artifact"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 WEIGHTS_FILE = "weights.safetensors"
 MANIFEST_FILE = "manifest.json"
 UPGRADE_COMMAND = "python -m trainer upgrade-artifact"
 V1_EVENT_WINDOW = 150  # what code reading format 1 cut events and histories to
+V2_GUARD_TOLERANCE = 0.0  # the guard of code reading formats 1 and 2: refuse any rise
 
 
 class ArtifactError(RuntimeError):
@@ -69,7 +70,7 @@ class DataSummary(_Strict):
 
 
 class Manifest(_Strict):
-    """manifest.json of format version 2."""
+    """manifest.json of format version 3."""
 
     format: str  # FORMAT, and
     format_version: int  # FORMAT_VERSION: `parse` refuses others
@@ -300,9 +301,11 @@ def upgrade_artifact(path: str | Path) -> tuple[int, Manifest]:
     old = raw.get("format_version")
     if old == FORMAT_VERSION:
         return old, load_artifact(path).manifest
-    if old != 1:
+    if old not in _UPGRADES:
         raise ArtifactError(f"{path / MANIFEST_FILE}: no upgrade from format version {old!r}")
-    manifest = Manifest.parse(_from_v1(raw, path / MANIFEST_FILE), source=path / MANIFEST_FILE)
+    for version in range(old, FORMAT_VERSION):
+        raw = _UPGRADES[version](raw, path / MANIFEST_FILE)
+    manifest = Manifest.parse(raw, source=path / MANIFEST_FILE)
     target = path / MANIFEST_FILE
     tmp = path / f".{MANIFEST_FILE}.tmp"
     _write_synced(tmp, _manifest_bytes(manifest.to_json()))
@@ -329,10 +332,17 @@ def _from_v1(raw: dict[str, Any], source: Path) -> dict[str, Any]:
             f"{source}: normalisation or idm_bounds disagree with model_config; not upgraded"
         )
     config.setdefault("event_window", V1_EVENT_WINDOW)
-    return {
-        **v1,
-        "format_version": FORMAT_VERSION,
-        "model": config,
-        "data": data,
-        "training": training,
-    }
+    return {**v1, "format_version": 2, "model": config, "data": data, "training": training}
+
+
+def _from_v2(raw: dict[str, Any], source: Path) -> dict[str, Any]:
+    """Format 2 → 3: the adaptation gains the guard's tolerance; 0 is the guard code reading
+    format 2 ran (any rise of the held-out error refuses the delta)."""
+    adaptation = raw.get("adaptation")
+    if not isinstance(adaptation, dict):
+        raise ArtifactError(f"{source}: format 2 manifest without key 'adaptation'")
+    adaptation = {**adaptation, "guard_tolerance": V2_GUARD_TOLERANCE}
+    return {**raw, "format_version": 3, "adaptation": adaptation}
+
+
+_UPGRADES = {1: _from_v1, 2: _from_v2}  # format N → N + 1

@@ -147,12 +147,16 @@ class Adapter:
             validation = None
         if validation is not None:
             val_before, val_after = _loss(net, baseline, validation), _loss(net, fast, validation)
-            activated = math.isfinite(val_after) and val_after < val_before
+            limit = val_before * (1.0 + config.guard_tolerance)
+            activated = math.isfinite(val_after) and val_after < limit
+            bound = f"{val_before:.3g} m² of {served}" + (
+                f" × {1.0 + config.guard_tolerance:.3g}" if config.guard_tolerance else ""
+            )
             reason = (
-                f"validation spacing MSE {val_after:.3g} m² < {val_before:.3g} m² of {served}"
+                f"validation spacing MSE {val_after:.3g} m² < {bound}"
                 if activated
                 else f"kept {served}: validation spacing MSE {val_after:.3g} m² "
-                f"is not below {val_before:.3g} m²"
+                f"is not below {bound}"
             )
         else:  # no evidence: the adaptation events cannot judge the weights fitted to them
             activated = False

@@ -152,6 +152,30 @@ def test_personalize_needs_strictly_better_held_out_error(small_model) -> None:
     assert single.validation_events == 0 and single.activated is False
 
 
+def test_the_guard_tolerance_refuses_only_a_rise_beyond_it(small_model) -> None:
+    from metafollower.adapt import AdaptConfig
+    from metafollower.personalize import Adapter, start_of
+
+    events = driver_events(8, seed=3)
+
+    def adapter(lr: float, tolerance: float) -> Adapter:
+        config = AdaptConfig(steps=3, lr=lr, scope="bias", guard_tolerance=tolerance)
+        return Adapter(small_model, start_of(small_model), config)
+
+    good = adapter(0.1, 0.0).personalize(events)  # served now: a delta that fits well
+    assert good.activated
+    for tolerance, accepted in [(0.0, False), (0.5, False), (50.0, True)]:
+        # a timid adaptation from the start: worse than what is served, by a known factor
+        out = adapter(1e-3, tolerance).personalize(events, current=good.params)
+        rise = out.validation_after / out.validation_before
+        assert 1.5 < rise < 51, rise
+        assert out.activated is accepted, (tolerance, out.reason)
+        assert torch.equal(out.params["b_head"], good.params["b_head"]) is not accepted
+    # zero steps: the same error; no evidence at 0, within any positive tolerance
+    assert not adapter(1e-3, 0.0).personalize(events, steps=0).activated
+    assert adapter(1e-3, 0.5).personalize(events, steps=0).activated
+
+
 # 4 ------------------------------------------------------------------------------------------
 
 SECRET = "VerySecretFleetKey-123456"

@@ -9,8 +9,9 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
+from metafollower.adapt import AdaptScope
 from metafollower.artifact import ArtifactError
 from metafollower.events import (
     Event,
@@ -37,7 +38,14 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--inner-steps", type=int, help="K, inner SGD steps (also used by the service)")
     g.add_argument("--inner-lr", type=float, help="α, inner SGD rate")
     g.add_argument(
-        "--scope", choices=["all", "head", "bias"], help="tensors the inner loop adapts (bias)"
+        "--scope",
+        choices=list(get_args(AdaptScope)),
+        help="tensors the inner loop adapts (bias)",
+    )
+    g.add_argument(
+        "--guard-tolerance",
+        type=float,
+        help="refuse a delta whose held-out error exceeds (1 + this) × what is served (0)",
     )
     g.add_argument(
         "--learned-lr",
@@ -66,6 +74,7 @@ def _train_config(args: argparse.Namespace, base):
             "lr": args.inner_lr,
             "scope": args.scope,
             "learned_lr": args.learned_lr,
+            "guard_tolerance": args.guard_tolerance,
         }.items()
         if v is not None
     }

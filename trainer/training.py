@@ -62,15 +62,24 @@ class TrainConfig:
     # steady, so the LSTM can keep the transient response soft (see `settling_batch`).
     settle_weight: float = 0.3
     first_order: bool = True  # on the compiled loop; False: second order on torch
-    # the inner loop of MetaFollower (LSTM-IDM): the driver's own head parameters, learned rates
+    # the inner loop of MetaFollower (LSTM-IDM): the driver's own head parameters, learned
+    # rates, K = 10; the guard refuses only a delta that raises the held-out error by > 50 %
     adapt: AdaptConfig = field(
         default_factory=lambda: AdaptConfig(
-            scope="bias", lr=1e-2, grad_clip=30.0, learned_lr=True, steps=5, max_events=24
+            scope="bias",
+            lr=1e-2,
+            grad_clip=30.0,
+            learned_lr=True,
+            steps=10,
+            max_events=24,
+            guard_tolerance=0.5,
         )
     )
     # the plain LSTM's (its head is one acceleration: nothing driver-like to move but weights)
     lstm_adapt: AdaptConfig = field(
-        default_factory=lambda: AdaptConfig(scope="all", learned_lr=True, max_events=24)
+        default_factory=lambda: AdaptConfig(
+            scope="all", learned_lr=True, max_events=24, guard_tolerance=0.5
+        )
     )
     finetune_steps: int = 20  # baselines: Adam steps on the support events
     finetune_lr: float = 1e-3
@@ -697,7 +706,11 @@ def train_network(
         init = IDMParams(**idm.params)
     model = build_model(kind, events, config, init_idm=init, seed=seed)
     t0 = time.perf_counter()
-    if kind == "lstm_idm" and config.adapt.scope == "bias" and config.pretrain_driver_bias:
+    if (
+        kind == "lstm_idm"
+        and config.adapt.scope in ("bias", "biases")
+        and config.pretrain_driver_bias
+    ):
         losses = pretrain_with_driver_biases(
             model,
             {d: Batch.from_events(drivers[d]) for d in train_ids},
