@@ -149,9 +149,8 @@ class Adapter:
             val_before, val_after = _loss(net, baseline, validation), _loss(net, fast, validation)
             limit = val_before * (1.0 + config.guard_tolerance)
             activated = math.isfinite(val_after) and val_after < limit
-            bound = f"{val_before:.3g} m² of {served}" + (
-                f" × {1.0 + config.guard_tolerance:.3g}" if config.guard_tolerance else ""
-            )
+            factor = f"{1.0 + config.guard_tolerance:.3g} × " if config.guard_tolerance else ""
+            bound = f"{factor}{val_before:.3g} m² of {served}"
             reason = (
                 f"validation spacing MSE {val_after:.3g} m² < {bound}"
                 if activated
