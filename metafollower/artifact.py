@@ -31,12 +31,13 @@ from metafollower.model import CarFollower, ModelConfig
 
 INNER_LR_PREFIX = "inner_lr."  # Meta-SGD rates share the weights file
 FORMAT = "metafollower-artifact"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 WEIGHTS_FILE = "weights.safetensors"
 MANIFEST_FILE = "manifest.json"
 UPGRADE_COMMAND = "python -m trainer upgrade-artifact"
 V1_EVENT_WINDOW = 150  # what code reading format 1 cut events and histories to
 V2_GUARD_TOLERANCE = 0.0  # the guard of code reading formats 1 and 2: refuse any rise
+V3_HANDOVER = 0.0  # code reading formats 1 to 3 started every closed loop at the law's own
 
 
 class ArtifactError(RuntimeError):
@@ -345,4 +346,13 @@ def _from_v2(raw: dict[str, Any], source: Path) -> dict[str, Any]:
     return {**raw, "format_version": 3, "adaptation": adaptation}
 
 
-_UPGRADES = {1: _from_v1, 2: _from_v2}  # format N → N + 1
+def _from_v3(raw: dict[str, Any], source: Path) -> dict[str, Any]:
+    """Format 3 → 4: the network config gains the handover; 0 is the closed loop code reading
+    format 3 ran (from the first step, the law's own acceleration)."""
+    model = raw.get("model")
+    if not isinstance(model, dict):
+        raise ArtifactError(f"{source}: format 3 manifest without key 'model'")
+    return {**raw, "format_version": 4, "model": {**model, "handover": V3_HANDOVER}}
+
+
+_UPGRADES = {1: _from_v1, 2: _from_v2, 3: _from_v3}  # format N → N + 1

@@ -69,6 +69,7 @@ class Net(NamedTuple):
     delta: float  # IDM acceleration exponent
     accel_limit: float  # "lstm" output bound
     relative_gain: bool  # P = 6: IDM + the relative-speed term of parameter 5 (k_dv)
+    handover: float  # s: the closed loop's start relaxes from the observed acceleration (0: off)
 
 
 class Limits(NamedTuple):
@@ -366,6 +367,16 @@ def _accel_backward(g, s, v, dv, p, delta, relative_gain, gp):
 
 
 @_inline
+def _handover(v_before, v_last, dt, tau, a_first):
+    """(residual, per-step decay) of the handover: the observed acceleration at the warm-up's
+    end (its last speed change) minus the law's first one, fading by exp(−dt/τ) a step (as
+    `simulate.rollout`); (0, 0) when off."""
+    if tau <= 0.0:
+        return 0.0, 0.0
+    return (v_last - v_before) / dt - a_first, math.exp(-dt / tau)
+
+
+@_inline
 def _ballistic(s, v, a, leader_now, leader_next, lim):
     """The next (spacing, speed): limits on a, and a follower braking to standstill stops
     within the step (as `backend.ballistic_step`)."""
@@ -445,8 +456,14 @@ def _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a,
     s = obs_s[i, warmup - 1]
     v = obs_v[i, warmup - 1]
     hit[i] = -1
+    residual, fade = 0.0, 0.0
     for t in range(warmup - 1, T):
         a = _net_step(net, s, v, obs_vl[i, t], state, out_p[i, t])
+        if t == warmup - 1 and warmup >= 2:
+            v_before, v_last = obs_v[i, warmup - 2], obs_v[i, warmup - 1]
+            residual, fade = _handover(v_before, v_last, lim.dt, net.handover, a)
+        a += residual
+        residual *= fade
         a = min(max(a, lim.a_min), lim.a_max)
         out_a[i, t] = a
         if hit[i] < 0 and s < 0.0 and mask[i, t]:
@@ -510,6 +527,7 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
     w, b, wh, bh, lo, span = net.w, net.b, net.wh, net.bh, net.lo, net.span
     scale, shift = net.scale, net.shift
     kind, delta, limit, gain = net.kind, net.delta, net.accel_limit, net.relative_gain
+    tau = net.handover
     XH = np.zeros((T + 1, 3 + H), np.float32)  # the cell's input [x, h_prev]; h_t = XH[t + 1, 3:]
     C = np.zeros((T + 1, H), np.float32)  # C[t] = c before step t (C[0], h_0 stay 0)
     G = np.empty((T, 4 * H), np.float32)  # gate activations i, f, o, g
@@ -526,6 +544,7 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
     for e in range(B):
         s = obs_s[e, 0]
         v = obs_v[e, 0]
+        residual, fade = 0.0, 0.0  # the handover's: a constant offset, no gradient
         for t in range(T):  # forward, as `_event`
             if t < warmup:
                 s = obs_s[e, t]
@@ -541,6 +560,12 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
             else:
                 _bounded(lo, span, ACT[t], PP[t])
                 a = _accel(s, v, dv, PP[t], delta, gain)
+            if t == warmup - 1 and warmup >= 2:
+                v_before, v_last = obs_v[e, warmup - 2], obs_v[e, warmup - 1]
+                residual, fade = _handover(v_before, v_last, lim.dt, tau, a)
+            if t >= warmup - 1:
+                a += residual
+                residual *= fade
             if warmup - 1 <= t < T - 1:
                 s, v = _ballistic(s, v, a, obs_vl[e, t], obs_vl[e, t + 1], lim)
         hit = T
@@ -667,6 +692,7 @@ def warm_up() -> None:
         4.0,
         5.0,
         True,
+        1.0,
     )
     for batch in (1, PARALLEL_MIN_BATCH):
         x = np.full((batch, 4), 10.0, np.float32)

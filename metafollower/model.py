@@ -68,6 +68,12 @@ class ModelConfig:
     # the head's parameters, in order (the first five are IDM's; "k_dv" adds the gain)
     bounds: dict[str, tuple[float, float]] = field(default_factory=lambda: dict(HEAD_BOUNDS))
     static_params: tuple[str, ...] = STATIC_PARAM_NAMES  # per driver, not per step
+    # Handover (s; 0: off): a closed loop starts at the follower's observed acceleration (its
+    # last speed change in the warm-up) and relaxes to the law's with this time constant. The
+    # LSTM state after a short warm-up does not yet know what the driver is doing; the law's
+    # first steps were the largest acceleration errors of the rollout (reports/ablation.md,
+    # round 5). It decays to nothing, so the equilibrium stays the law's.
+    handover: float = 0.0
 
     @property
     def param_names(self) -> tuple[str, ...]:
@@ -176,6 +182,7 @@ class TorchNet:
         self.bound_lo, self.bound_span = buffer("bound_lo"), buffer("bound_span")  # [P]
         self.head_mask = buffer("head_mask")  # [P]
         self.relative_gain = self.config.kind == "lstm_idm" and "k_dv" in self.config.bounds
+        self.handover = self.config.handover  # read by `simulate.rollout`
 
     def initial_carry(self, shape: tuple[int, ...]) -> tuple[torch.Tensor, torch.Tensor]:
         zeros = self.w_gates.new_zeros(*shape, self.config.hidden)
@@ -245,7 +252,7 @@ class CompiledNet:
             f32(buffers["bound_span"]),
             kernel.KIND_LSTM_IDM if cfg.kind == "lstm_idm" else kernel.KIND_LSTM,
             float(cfg.delta), float(cfg.accel_limit),
-            bool(cfg.kind == "lstm_idm" and "k_dv" in cfg.bounds),
+            bool(cfg.kind == "lstm_idm" and "k_dv" in cfg.bounds), float(cfg.handover),
         )  # fmt: skip
 
     def kernel_net(self) -> kernel.Net:

@@ -6,6 +6,7 @@ accelerations, so the model sees its simulated states, not the observed ones.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -136,8 +137,10 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
     A stateful policy reads the observed warm-up states first (building its memory), then its
     own simulated states. Speed is integrated ballistically with v ≥ 0 (a follower that would
     reverse stops within the step). A collision (spacing < 0) stops that event: from there its
-    spacing is 0 and its speed frozen, so the remaining steps still count as error. On torch;
-    `kernel` is the same loop compiled for serving.
+    spacing is 0 and its speed frozen, so the remaining steps still count as error. A policy
+    with a `handover` time constant τ > 0 (s) starts from the observed acceleration (the
+    warm-up's last speed change): the offset to its own at the first step fades by exp(−t/τ).
+    On torch; `kernel` is the same loop compiled for serving.
     """
     T = batch.steps
     if not 1 <= warmup < T:
@@ -159,11 +162,17 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
             params_out.append(p)
     s, v = obs_s[..., warmup - 1], obs_v[..., warmup - 1]
     shape: tuple[int, ...] = tuple(s.shape)
+    tau = float(getattr(policy, "handover", 0.0))
+    residual: Array | float = 0.0
     for t in range(warmup - 1, T):
         a, carry, p = policy.step(s, v, obs_vl[..., t], carry)
         if t == warmup - 1:  # parameters may add batch dims (e.g. a calibration population)
             shape = tuple(np.broadcast_shapes(tuple(a.shape), tuple(s.shape)))
             s, v, a = s.expand(shape), v.expand(shape), a.expand(shape)
+            if tau > 0 and warmup >= 2:  # a constant offset: no gradient, as the kernel's
+                observed = (obs_v[..., warmup - 1] - obs_v[..., warmup - 2]) / dt
+                residual = (observed - a).detach()
+        a = a + residual * math.exp(-(t - warmup + 1) * dt / tau) if tau > 0 else a
         accel_out.append(a.clamp(-MAX_DECEL, MAX_ACCEL))  # what the follower does
         if p is not None:
             params_out.append(p)

@@ -115,8 +115,15 @@ def test_unknown_format_version_is_refused(tmp_path, small_model: CarFollower) -
     assert "upgrade" not in str(e.value)
 
 
+def _as_v3(raw: dict) -> dict:
+    """A format-3 manifest with the content of a current one (how code before 4 wrote it)."""
+    model = {k: v for k, v in raw.pop("model").items() if k != "handover"}
+    return {**raw, "format_version": 3, "model": model}
+
+
 def _as_v2(raw: dict) -> dict:
     """A format-2 manifest with the content of a current one (how code before 3 wrote it)."""
+    raw = _as_v3(raw)
     adaptation = {k: v for k, v in raw.pop("adaptation").items() if k != "guard_tolerance"}
     return {**raw, "format_version": 2, "adaptation": adaptation}
 
@@ -147,7 +154,7 @@ def test_an_old_format_is_refused_saying_how_to_upgrade_it(tmp_path, small_model
     assert old == 1 and upgraded == saved  # the same manifest, event window 150 included
     assert (tmp_path / "art" / "weights.safetensors").read_bytes() == weights
     assert load_artifact(tmp_path / "art").manifest == saved
-    assert upgrade_artifact(tmp_path / "art") == (3, saved)  # idempotent
+    assert upgrade_artifact(tmp_path / "art") == (4, saved)  # idempotent
 
 
 def test_a_format_2_artifact_upgrades_to_the_guard_it_was_served_with(tmp_path, small_model):
@@ -160,13 +167,23 @@ def test_a_format_2_artifact_upgrades_to_the_guard_it_was_served_with(tmp_path, 
     assert upgraded.adaptation.guard_tolerance == 0.0  # format 2's guard: refuse any rise
 
 
+def test_a_format_3_artifact_upgrades_to_the_closed_loop_it_was_served_with(tmp_path, small_model):
+    saved = _save(tmp_path, small_model)
+    _rewrite(tmp_path, lambda raw: raw.update(_as_v3(dict(raw))))
+    with pytest.raises(ArtifactError, match="format version 3 is not supported"):
+        load_artifact(tmp_path / "art")
+    old, upgraded = upgrade_artifact(tmp_path / "art")
+    assert old == 3 and upgraded == saved
+    assert upgraded.model.handover == 0.0  # format 3's closed loop: the law's from the start
+
+
 def test_upgrade_cli_rewrites_an_old_artifact(tmp_path, small_model, capsys) -> None:
     from trainer.cli import main
 
     _save(tmp_path, small_model)
     _rewrite(tmp_path, lambda raw: raw.update(_as_v1(dict(raw))))
     assert main(["upgrade-artifact", str(tmp_path / "art")]) == 0
-    assert "format version 1 -> 3" in capsys.readouterr().out
+    assert "format version 1 -> 4" in capsys.readouterr().out
     assert load_artifact(tmp_path / "art").config.event_window == 150
     _rewrite(tmp_path, lambda raw: raw.update(format_version=7))
     assert main(["upgrade-artifact", str(tmp_path / "art")]) == 2

@@ -1,5 +1,6 @@
 """A car-following model settles behind a steady leader, to a gap set by speed and driver."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -8,11 +9,12 @@ import torch
 
 from metafollower.adapt import AdaptConfig, adapt, apply_delta
 from metafollower.artifact import load_artifact
+from metafollower.backend import to_numpy
 from metafollower.events import group_by_driver
 from metafollower.inference import Weights, settle
 from metafollower.model import CarFollower, ModelConfig, equilibrium_gap_of
 from metafollower.personalize import Adapter
-from metafollower.simulate import Batch
+from metafollower.simulate import MAX_ACCEL, MAX_DECEL, Batch
 
 SETTLED_M = 0.2  # largest gap change over the last 10 s of a 120 s rollout
 START_TOLERANCE_M = 1.0  # the settled gap may depend on the start by at most this
@@ -109,3 +111,26 @@ def test_settling_term_firms_a_soft_pull_without_moving_the_gap(small_model: Car
     assert equilibrium_gap_of(small_model, params, 20.0) == pytest.approx(gap, rel=1e-6)
     assert after.drift < 0.5 * before.drift, (before, after)
     assert settling_grads(small_model, params, rng, weight=0.0) == {}
+
+
+def test_a_handover_starts_at_the_observed_acceleration_and_keeps_the_gap(
+    small_model: CarFollower, synthetic_events
+) -> None:
+    handed = CarFollower(replace(small_model.config, handover=1.0))
+    handed.load_state_dict(small_model.state_dict())
+    weights = to_numpy(_weights(small_model))
+    batch = Batch.from_events(synthetic_events[:6]).numpy()
+    L = small_model.config.history
+    observed = (batch.follower_speed[:, L - 1] - batch.follower_speed[:, L - 2]) / batch.dt
+    plain = small_model.compiled_net(weights).rollout(batch)
+    out = handed.compiled_net(weights).rollout(batch)
+    first = out.follower_accel[:, L - 1]
+    np.testing.assert_allclose(first, np.clip(observed, -MAX_DECEL, MAX_ACCEL), atol=1e-4)
+    assert np.abs(plain.follower_accel[:, L - 1] - first).max() > 0.05  # it did start elsewhere
+    for speed in (10.0, 20.0):  # it fades: the settled gap is the law's
+        gap = equilibrium_gap_of(small_model, _weights(small_model), speed)
+        both = [
+            settle(m, Weights.of(_weights(small_model)), speed=speed, start_gap=0.5 * gap).gap
+            for m in (small_model, handed)
+        ]
+        assert both[0] == pytest.approx(both[1], abs=0.01)

@@ -33,10 +33,12 @@ def _both(model: CarFollower, batch: Batch):
     return ref, model.compiled_net(to_numpy(params)).rollout(batch.numpy())
 
 
-@pytest.mark.parametrize("kind", ["lstm_idm", "lstm"])
-def test_compiled_rollout_matches_torch(kind: str, synthetic_events) -> None:
+@pytest.mark.parametrize(
+    ("kind", "handover"), [("lstm_idm", 0.0), ("lstm_idm", 2.0), ("lstm", 0.0)]
+)
+def test_compiled_rollout_matches_torch(kind: str, handover: float, synthetic_events) -> None:
     torch.manual_seed(1)
-    model = CarFollower(ModelConfig(kind=kind, hidden=8))  # type: ignore[arg-type]
+    model = CarFollower(ModelConfig(kind=kind, hidden=8, handover=handover))  # type: ignore[arg-type]
     ref, out = _both(model, Batch.from_events(synthetic_events[:6]))
     np.testing.assert_allclose(out.spacing, ref.spacing.numpy(), atol=SPACING_ATOL_M)
     np.testing.assert_allclose(out.follower_speed, ref.follower_speed.numpy(), atol=1e-4)
@@ -137,10 +139,19 @@ def test_rollout_starts_from_the_given_state(small_model: CarFollower) -> None:
     assert result.spacing[0, start] == np.float32(20.0) and result.spacing.shape[-1] == start + 50
 
 
-@pytest.mark.parametrize(("kind", "loss"), [("lstm_idm", "spacing_mse"), ("lstm", "spacing_rmse")])
-def test_compiled_gradient_matches_autograd(kind: str, loss: str, synthetic_events) -> None:
+@pytest.mark.parametrize(
+    ("kind", "loss", "handover"),
+    [
+        ("lstm_idm", "spacing_mse", 0.0),
+        ("lstm_idm", "spacing_mse", 1.0),
+        ("lstm", "spacing_rmse", 0.0),
+    ],
+)
+def test_compiled_gradient_matches_autograd(
+    kind: str, loss: str, handover: float, synthetic_events
+) -> None:
     torch.manual_seed(2)
-    model = CarFollower(ModelConfig(kind=kind, hidden=8))  # type: ignore[arg-type]
+    model = CarFollower(ModelConfig(kind=kind, hidden=8, handover=handover))  # type: ignore[arg-type]
     ev = synthetic_events[0]
     stop = np.r_[ev.leader_speed[:12], np.zeros(len(ev) - 12)]
     crash = type(ev)(**{**ev.__dict__, "leader_speed": stop, "spacing": np.full(len(ev), 2.0)})

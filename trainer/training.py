@@ -41,6 +41,9 @@ class TrainConfig:
     history: int = 10
     # the physics head's parameters and their bounds (the first five are IDM's)
     head_bounds: dict[str, tuple[float, float]] = field(default_factory=lambda: dict(HEAD_BOUNDS))
+    # MetaFollower's handover (s, 0: off; see ModelConfig.handover); the plain LSTM has none:
+    # its free output can continue the observed acceleration by itself. 1 s: ablation round 5
+    handover: float = 1.0
     pretrain_iters: int = 400
     pretrain_batch: int = 128
     pretrain_lr: float = 3e-3
@@ -143,6 +146,7 @@ def build_model(
         feature_mean=mean,
         feature_std=std,
         bounds={k: (float(lo), float(hi)) for k, (lo, hi) in config.head_bounds.items()},
+        handover=config.handover if kind == "lstm_idm" else 0.0,
     )
     torch.manual_seed(seed)
     return CarFollower(cfg, init_idm=init_idm)
