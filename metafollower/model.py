@@ -292,16 +292,22 @@ class CompiledNet:
 
 
 class FixedLaw:
-    """A stateless classical law (IDM or GHR) with fixed parameters [..., P] that broadcast."""
+    """A stateless classical law (IDM or GHR) with fixed parameters [..., P] that broadcast;
+    `handover` as `ModelConfig.handover` (the evaluation's classical rows have none)."""
 
     stateful = False
 
     def __init__(
-        self, kind: Literal["idm", "ghr"], params: torch.Tensor, delta: float = DEFAULT_DELTA
+        self,
+        kind: Literal["idm", "ghr"],
+        params: torch.Tensor,
+        delta: float = DEFAULT_DELTA,
+        handover: float = 0.0,
     ):
         self.kind = kind
         self.params = params
         self.delta = delta
+        self.handover = handover
 
     def initial_carry(self, shape: tuple[int, ...]) -> None:
         return None
