@@ -14,6 +14,7 @@ import argparse
 import json
 from collections import defaultdict
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -24,7 +25,10 @@ from metafollower.model import FixedLaw
 from metafollower.simulate import Batch, rollout, spacing_mse
 from trainer.training import TrainConfig, split_support_query
 
-LAWS = {"ghr": GHR_PARAM_NAMES, "idm": IDM_PARAM_NAMES}
+LAWS: dict[Literal["ghr", "idm"], tuple[str, ...]] = {
+    "ghr": GHR_PARAM_NAMES,
+    "idm": IDM_PARAM_NAMES,
+}
 
 
 def main() -> None:
@@ -51,11 +55,11 @@ def main() -> None:
                         out = rollout(FixedLaw(law, params, handover=tau), query, warmup=warmup)
                     scores[(law, tau)][driver] += spacing_mse(out, query).tolist()
     rows = []
-    for (law, tau), per_driver in scores.items():
+    for (name, tau), per_driver in scores.items():
         pooled = float(np.mean([x for xs in per_driver.values() for x in xs]))
         median = float(np.median([np.mean(xs) for xs in per_driver.values()]))
-        rows.append({"law": law, "handover": tau, "spacing_mse": pooled, "driver_median": median})
-        print(f"{law} handover {tau:g} s: pooled {pooled:.2f} m², driver median {median:.2f} m²")
+        rows.append({"law": name, "handover": tau, "spacing_mse": pooled, "driver_median": median})
+        print(f"{name} handover {tau:g} s: pooled {pooled:.2f} m², driver median {median:.2f} m²")
     print(json.dumps(rows))
 
 
