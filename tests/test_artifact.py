@@ -157,24 +157,23 @@ def test_an_old_format_is_refused_saying_how_to_upgrade_it(tmp_path, small_model
     assert upgrade_artifact(tmp_path / "art") == (4, saved)  # idempotent
 
 
-def test_a_format_2_artifact_upgrades_to_the_guard_it_was_served_with(tmp_path, small_model):
+@pytest.mark.parametrize(
+    ("version", "as_old", "served"),
+    [
+        (2, _as_v2, lambda m: m.adaptation.guard_tolerance),  # format 2's guard: refuse any rise
+        (3, _as_v3, lambda m: m.model.handover),  # format 3's closed loop: the law's from the start
+    ],
+)
+def test_an_old_format_upgrades_to_what_it_was_served_with(
+    tmp_path, small_model, version, as_old, served
+) -> None:
     saved = _save(tmp_path, small_model)
-    _rewrite(tmp_path, lambda raw: raw.update(_as_v2(dict(raw))))
-    with pytest.raises(ArtifactError, match="format version 2 is not supported"):
+    _rewrite(tmp_path, lambda raw: raw.update(as_old(dict(raw))))
+    with pytest.raises(ArtifactError, match=f"format version {version} is not supported"):
         load_artifact(tmp_path / "art")
     old, upgraded = upgrade_artifact(tmp_path / "art")
-    assert old == 2 and upgraded == saved
-    assert upgraded.adaptation.guard_tolerance == 0.0  # format 2's guard: refuse any rise
-
-
-def test_a_format_3_artifact_upgrades_to_the_closed_loop_it_was_served_with(tmp_path, small_model):
-    saved = _save(tmp_path, small_model)
-    _rewrite(tmp_path, lambda raw: raw.update(_as_v3(dict(raw))))
-    with pytest.raises(ArtifactError, match="format version 3 is not supported"):
-        load_artifact(tmp_path / "art")
-    old, upgraded = upgrade_artifact(tmp_path / "art")
-    assert old == 3 and upgraded == saved
-    assert upgraded.model.handover == 0.0  # format 3's closed loop: the law's from the start
+    assert old == version and upgraded == saved
+    assert served(upgraded) == 0.0
 
 
 def test_upgrade_cli_rewrites_an_old_artifact(tmp_path, small_model, capsys) -> None:
