@@ -242,14 +242,19 @@ class RolloutIn(_Body):
     """A closed-loop rollout behind `leader_speed`. Its start is either initial_spacing +
     initial_follower_speed (held for the network's window) or an observed warmup history
     ending at the first step, not both (422 otherwise); warmup.dt must equal dt, and dt the
-    active model's; at most METAFOLLOWER_MAX_ROLLOUT_STEPS leader samples."""
+    active model's; at most METAFOLLOWER_MAX_ROLLOUT_STEPS leader samples. With a model that
+    has a handover (its manifest's model.handover, s), the first step takes the history's last
+    speed change as its acceleration (zero from a held initial state) and relaxes to the
+    model's own."""
 
     dt: Dt
     leader_speed: list[Speed] = Field(min_length=2, max_length=HARD_SAMPLE_CAP)
     initial_spacing: Spacing | None = None
     initial_follower_speed: Speed | None = None
     warmup: History | None = Field(
-        default=None, description="observed history ending at the rollout's first step"
+        default=None,
+        description="observed history ending at the rollout's first step; its last speed "
+        "change is the first step's acceleration under the model's handover",
     )
 
     @model_validator(mode="after")
