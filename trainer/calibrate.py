@@ -31,10 +31,12 @@ class Calibration:
     params: dict[str, float]
     loss: float
     evaluations: int
+    handover: float = 0.0  # s: the closed loop's start it was calibrated and is rolled with
 
     def law(self) -> FixedLaw:
         names = IDM_PARAM_NAMES if self.kind == "idm" else GHR_PARAM_NAMES
-        return FixedLaw(self.kind, torch.tensor([self.params[n] for n in names]))
+        params = torch.tensor([self.params[n] for n in names])
+        return FixedLaw(self.kind, params, handover=self.handover)
 
 
 def _bounds(kind: LawKind) -> tuple[tuple[str, ...], list[tuple[float, float]]]:
@@ -43,9 +45,11 @@ def _bounds(kind: LawKind) -> tuple[tuple[str, ...], list[tuple[float, float]]]:
     return GHR_PARAM_NAMES, [GHR_BOUNDS[n] for n in GHR_PARAM_NAMES]
 
 
-def law_loss(kind: LawKind, params: torch.Tensor, batch: Batch, warmup: int) -> torch.Tensor:
+def law_loss(
+    kind: LawKind, params: torch.Tensor, batch: Batch, warmup: int, handover: float = 0.0
+) -> torch.Tensor:
     """Mean closed-loop spacing MSE over the batch for each parameter set in params [S, P]."""
-    law = FixedLaw(kind, params[:, None, :])  # broadcasts against events [E] → [S, E]
+    law = FixedLaw(kind, params[:, None, :], handover=handover)  # [S, E] by broadcasting
     with torch.no_grad():
         result = rollout(law, batch, warmup=warmup)
     mse = spacing_mse(result, batch)  # [S, E]
@@ -59,8 +63,10 @@ def calibrate(
     warmup: int,
     seed: int,
     config: DEConfig = DEConfig(),
+    handover: float = 0.0,
 ) -> Calibration:
-    """Global search over the law's bounds; the whole population is simulated as one batch."""
+    """Global search over the law's bounds; the whole population is simulated as one batch,
+    each rollout started with `handover` (s, as `ModelConfig.handover`; 0: none)."""
     names, bounds = _bounds(kind)
     if batch.shape[0] > config.max_events:
         idx = np.random.default_rng(seed).choice(batch.shape[0], config.max_events, replace=False)
@@ -77,7 +83,7 @@ def calibrate(
     def objective(x: np.ndarray) -> np.ndarray | float:
         # x [P, S] in scipy's vectorised layout; [P] when polishing
         pop = torch.as_tensor(np.atleast_2d(x.T))
-        losses = law_loss(kind, pop, batch64, warmup).numpy()
+        losses = law_loss(kind, pop, batch64, warmup, handover).numpy()
         return losses if x.ndim == 2 else float(losses[0])
 
     result = differential_evolution(
@@ -96,4 +102,5 @@ def calibrate(
         params={n: float(v) for n, v in zip(names, result.x, strict=True)},
         loss=float(result.fun),
         evaluations=int(result.nfev),
+        handover=handover,
     )

@@ -40,6 +40,8 @@ from trainer.training import (
 MODEL_NAMES = (
     "ghr",
     "idm",
+    "ghr_handover",
+    "idm_handover",
     "idm_per_driver",
     "lstm_scratch",
     "lstm_pretrained",
@@ -56,6 +58,8 @@ MODEL_NAMES = (
 MODEL_LABELS = {
     "ghr": "GHR (pooled)",
     "idm": "IDM (pooled)",
+    "ghr_handover": "GHR (pooled), with MetaFollower's handover",
+    "idm_handover": "IDM (pooled), with MetaFollower's handover",
     "idm_per_driver": "IDM per driver",
     "lstm_scratch": "LSTM, no pre-train",
     "lstm_pretrained": "LSTM, pre-trained, no adaptation",
@@ -73,7 +77,7 @@ MODEL_LABELS = {
 UNGUARDED = {"lstm_maml": "lstm_maml_unguarded", "metafollower": "metafollower_unguarded"}
 # Work is split into independent jobs per (seed, fold, family) so two cores can share it.
 FAMILIES = {
-    "classical": ("ghr", "idm", "idm_per_driver", "lstm_scratch"),
+    "classical": ("ghr", "idm", "ghr_handover", "idm_handover", "idm_per_driver", "lstm_scratch"),
     "lstm": ("lstm_finetune", "lstm_maml"),
     "lstm_idm": ("lstm_idm_finetune", "metafollower"),
 }  # a network family's two rows: (pre-train + fine-tune, MAML)
@@ -265,14 +269,22 @@ def run_job(
 
 
 def _classical(job: _Job) -> None:
-    """GHR and IDM pooled over the training drivers; IDM per driver; LSTM from scratch."""
+    """GHR and IDM pooled over the training drivers, as published and with MetaFollower's
+    handover (calibrated with it: the same closed-loop start as the network's); IDM per
+    driver; LSTM from scratch."""
     tc, warmup = job.config.train, job.config.train.history
-    idm = calibrate("idm", job.pool, warmup=warmup, seed=job.seed, config=job.config.pooled_de)
-    ghr = calibrate("ghr", job.pool, warmup=warmup, seed=job.seed, config=job.config.pooled_de)
-    job.info.update(idm_params=idm.params, ghr_params=ghr.params)
+    pooled_de, seed = job.config.pooled_de, job.seed
+    pooled = {
+        f"{kind}{suffix}": calibrate(
+            kind, job.pool, warmup=warmup, seed=seed, config=pooled_de, handover=tau
+        )
+        for suffix, tau in (("", 0.0), ("_handover", tc.handover))
+        for kind in ("ghr", "idm")
+    }
+    job.info.update({f"{name}_params": law.params for name, law in pooled.items()})
     for driver, (support, query) in job.test.items():
-        job.record("ghr", driver, _score(rollout(ghr.law(), query, warmup=warmup), query), 0.0)
-        job.record("idm", driver, _score(rollout(idm.law(), query, warmup=warmup), query), 0.0)
+        for name, law in pooled.items():
+            job.record(name, driver, _score(rollout(law.law(), query, warmup=warmup), query), 0.0)
         t0 = time.perf_counter()
         de = job.config.driver_de
         own = calibrate(
