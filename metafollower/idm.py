@@ -175,24 +175,6 @@ def relative_speed_term(spacing: Array, speed: Array, dv: Array, params: Array) 
     return -k * dv * weight
 
 
-def approach_fade(
-    accel: Array, spacing: Array, speed: Array, params: Array, width: float, delta: float
-) -> Array:
-    """IDM's acceleration `accel`, where positive, times 1 / (1 + ((x − 1)⁺ / width)²).
-
-    x = spacing / the driver's equilibrium gap at its speed, (s0 + vT) / sqrt(1 − (v/v0)^δ).
-    Far behind that gap a driver (an ACC with a distant leader) hardly closes in, while IDM
-    pulls at nearly `a`; braking (a negative IDM acceleration) and the equilibrium itself
-    (where IDM's acceleration is 0) are untouched. params [..., ≥ 3] in HEAD_PARAM_NAMES
-    order. Plain torch operations: autograd differentiates it twice.
-    """
-    v0, T, s0 = params[..., 0], params[..., 1], params[..., 2]
-    root = torch.sqrt(torch.clamp(1.0 - (speed / v0) ** delta, min=1e-12))
-    x = spacing.clamp(min=MIN_GAP) * root / (s0 + speed * T)
-    u = torch.clamp(x - 1.0, min=0.0) / width
-    return torch.where(accel > 0, accel / (1.0 + u * u), accel)
-
-
 def ghr_accel(spacing: Array, speed: Array, dv: Array, params: Array) -> Array:
     """GHR acceleration alpha v^m (v_l − v) / s^l; dv = follower − leader, so (v_l − v) = −dv."""
     alpha, m, ell = params.unbind(-1)

@@ -70,7 +70,6 @@ class Net(NamedTuple):
     accel_limit: float  # "lstm" output bound
     relative_gain: bool  # P = 6: IDM + the relative-speed term of parameter 5 (k_dv)
     handover: float  # s: the closed loop's start relaxes from the observed acceleration (0: off)
-    approach_fade: float  # width of the positive IDM acceleration's fade beyond the gap (0: off)
 
 
 class Limits(NamedTuple):
@@ -335,65 +334,23 @@ def _relative_backward(g, s, v, dv, T, s0, k_dv):
 
 
 @_inline
-def _fade(s, v, v0, T, s0, delta, width):
-    """`idm.approach_fade`'s factor f = 1 / (1 + u²), u = (x − 1)⁺ / width, x = spacing /
-    the equilibrium gap at speed v, and f's partials ∂/∂(s, v, v0, T, s0)."""
-    free = _free_term(v, v0, delta)
-    root2 = max(1.0 - free, 1e-12)
-    gap = max(s, MIN_GAP)
-    base = s0 + v * T
-    x = gap * math.sqrt(root2) / base
-    if x <= 1.0:
-        return 1.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    u = (x - 1.0) / width
-    f = 1.0 / (1.0 + u * u)
-    g_x = -2.0 * u * f * f / width  # ∂f/∂x
-    on = 1.0 if 1.0 - free > 1e-12 else 0.0  # the clamp passes no gradient
-    half = 0.5 * delta * on / root2  # δ / (2 (1 − r^δ)): ∂ ln √(1 − r^δ) = −(half / δ) ∂(r^δ)
-    g_s = g_x * x / gap if s > MIN_GAP else 0.0
-    g_v = g_x * x * (-T / base - half * (v / v0) ** (delta - 1.0) / v0)
-    g_v0 = g_x * x * half * free / v0
-    g_T = g_x * (-x * v / base)
-    g_s0 = g_x * (-x / base)
-    return f, g_s, g_v, g_v0, g_T, g_s0
-
-
-@_inline
-def _accel(s, v, dv, p, delta, relative_gain, fade_width):
-    """The head's acceleration from its parameters p [P]: IDM (its positive part faded far
-    behind the equilibrium gap when fade_width > 0), plus the relative-speed term when P = 6."""
+def _accel(s, v, dv, p, delta, relative_gain):
+    """The head's acceleration from its parameters p [P]: IDM, plus the relative-speed term
+    when P = 6."""
     k_dv = p[5] if relative_gain else 0.0  # P = 5 has no k_dv
     v0, T, s0, a, b = p[0], p[1], p[2], p[3], p[4]
     acc = _idm(s, v, dv, v0, T, s0, a, b, delta)
-    if fade_width > 0.0 and acc > 0.0:
-        acc *= _fade(s, v, v0, T, s0, delta, fade_width)[0]
     if relative_gain:
         acc += _relative(s, v, dv, T, s0, k_dv)
     return acc
 
 
 @_inline
-def _accel_backward(g, s, v, dv, p, delta, relative_gain, fade_width, gp):
+def _accel_backward(g, s, v, dv, p, delta, relative_gain, gp):
     """`_accel`'s gradient times g: returns ∂/∂(s, v, dv), writes ∂/∂p into gp [P]."""
     k_dv = p[5] if relative_gain else 0.0
     v0, T, s0, a, b = p[0], p[1], p[2], p[3], p[4]
-    g_idm = g
-    f_s, f_v, f_v0, f_T, f_s0 = 0.0, 0.0, 0.0, 0.0, 0.0
-    if fade_width > 0.0:
-        acc = _idm(s, v, dv, v0, T, s0, a, b, delta)
-        if acc > 0.0:  # acc · f: f's partials times g · acc, the IDM part's times g · f
-            f, f_s, f_v, f_v0, f_T, f_s0 = _fade(s, v, v0, T, s0, delta, fade_width)
-            g_idm = g * f
-            scale_f = g * acc
-            f_s, f_v, f_v0, f_T, f_s0 = (
-                scale_f * f_s, scale_f * f_v, scale_f * f_v0, scale_f * f_T, scale_f * f_s0
-            )  # fmt: skip
-    gs, gv, gdv, g_v0, g_T, g_s0, g_a, g_b = _idm_backward(g_idm, s, v, dv, v0, T, s0, a, b, delta)
-    gs += f_s
-    gv += f_v
-    g_v0 += f_v0
-    g_T += f_T
-    g_s0 += f_s0
+    gs, gv, gdv, g_v0, g_T, g_s0, g_a, g_b = _idm_backward(g, s, v, dv, v0, T, s0, a, b, delta)
     if relative_gain:
         gs_r, gv_r, gdv_r, g_T_r, g_s0_r, gp[5] = _relative_backward(g, s, v, dv, T, s0, k_dv)
         gs += gs_r
@@ -446,11 +403,10 @@ def _ballistic_backward(gs_next, gv_next, dt):
 def _step(arrays, scalars, s, v, vl, xh, c_prev, gates, c, tc, h, act, p):
     """One network step at the state (s, v) behind a leader at speed vl: the arrays of `_cell`,
     act [P] the head's activations, p [P] its parameters (lstm_idm). arrays = (w, b, wh, bh,
-    scale, shift, lo, span) and scalars = (kind, delta, accel_limit, relative_gain,
-    approach_fade) of the
+    scale, shift, lo, span) and scalars = (kind, delta, accel_limit, relative_gain) of the
     `Net`. Returns the commanded acceleration (`_ballistic` applies the limits)."""
     w, b, wh, bh, scale, shift, lo, span = arrays
-    kind, delta, limit, gain, fade_width = scalars
+    kind, delta, limit, gain = scalars
     dv = v - vl
     _features(scale, shift, s, v, dv, xh)
     _cell(w, b, xh, c_prev, gates, c, tc, h)
@@ -459,7 +415,7 @@ def _step(arrays, scalars, s, v, vl, xh, c_prev, gates, c, tc, h, act, p):
         a = _limited(limit, act)
     else:
         _bounded(lo, span, act, p)
-        a = _accel(s, v, dv, p, delta, gain, fade_width)
+        a = _accel(s, v, dv, p, delta, gain)
     return a
 
 
@@ -484,7 +440,7 @@ def _net_step(net, s, v, vl, state, p_out):
     """`_step` on a serving event's `state`, updated in place; p_out [P] gets the parameters."""
     xh, c, gates, tc, h, act = state
     arrays = (net.w, net.b, net.wh, net.bh, net.scale, net.shift, net.lo, net.span)
-    scalars = (net.kind, net.delta, net.accel_limit, net.relative_gain, net.approach_fade)
+    scalars = (net.kind, net.delta, net.accel_limit, net.relative_gain)
     return _step(arrays, scalars, s, v, vl, xh, c, gates, c, tc, h, act, p_out)
 
 
@@ -571,7 +527,7 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
     w, b, wh, bh, lo, span = net.w, net.b, net.wh, net.bh, net.lo, net.span
     scale, shift = net.scale, net.shift
     kind, delta, limit, gain = net.kind, net.delta, net.accel_limit, net.relative_gain
-    tau, fade_width = net.handover, net.approach_fade
+    tau = net.handover
     XH = np.zeros((T + 1, 3 + H), np.float32)  # the cell's input [x, h_prev]; h_t = XH[t + 1, 3:]
     C = np.zeros((T + 1, H), np.float32)  # C[t] = c before step t (C[0], h_0 stay 0)
     G = np.empty((T, 4 * H), np.float32)  # gate activations i, f, o, g
@@ -603,7 +559,7 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
                 a = _limited(limit, ACT[t])
             else:
                 _bounded(lo, span, ACT[t], PP[t])
-                a = _accel(s, v, dv, PP[t], delta, gain, fade_width)
+                a = _accel(s, v, dv, PP[t], delta, gain)
             if t == warmup - 1 and warmup >= 2:
                 v_before, v_last = obs_v[e, warmup - 2], obs_v[e, warmup - 1]
                 residual, fade = _handover(v_before, v_last, lim.dt, tau, a)
@@ -649,9 +605,7 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
                 graw[0] = _limited_backward(limit, ACT[t], ga)
             else:
                 dv = V[t] - obs_vl[e, t]
-                gs_a, gv_a, gdv_a = _accel_backward(
-                    ga, S[t], V[t], dv, PP[t], delta, gain, fade_width, graw
-                )
+                gs_a, gv_a, gdv_a = _accel_backward(ga, S[t], V[t], dv, PP[t], delta, gain, graw)
                 _bounded_backward(span, ACT[t], graw)
             _head_backward(wh, XH[t + 1, 3:], graw, gh, gwh, gbh)
             gx0, gx1, gx2 = _cell_backward(w, XH[t], C[t], G[t], TC[t], gh, gc, dz, gw, gb)
@@ -739,7 +693,6 @@ def warm_up() -> None:
         5.0,
         True,
         1.0,
-        0.0,
     )
     for batch in (1, PARALLEL_MIN_BATCH):
         x = np.full((batch, 4), 10.0, np.float32)

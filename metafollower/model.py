@@ -37,7 +37,6 @@ from metafollower.idm import (
     HEAD_BOUNDS,
     STATIC_PARAM_NAMES,
     IDMParams,
-    approach_fade,
     bounds_tensors,
     ghr_accel,
     idm_accel,
@@ -75,10 +74,6 @@ class ModelConfig:
     # first steps were the largest acceleration errors of the rollout (reports/ablation.md,
     # round 5). It decays to nothing, so the equilibrium stays the law's.
     handover: float = 0.0
-    # Approach fade (width; 0: off): IDM's positive acceleration fades with the gap beyond the
-    # driver's equilibrium gap (`idm.approach_fade`), so a follower far behind holds its speed
-    # as the data's ACCs do, where IDM closes in; the equilibrium and braking stay IDM's.
-    approach_fade: float = 0.0
 
     @property
     def param_names(self) -> tuple[str, ...]:
@@ -213,9 +208,6 @@ class TorchNet:
             self.bound_lo, self.bound_span, torch.sigmoid(raw)
         )  # [*, P] in bounds
         accel = idm_accel(spacing, speed, dv, params[..., :5], self.config.delta)
-        if self.config.approach_fade > 0:
-            fade, delta = self.config.approach_fade, self.config.delta
-            accel = approach_fade(accel, spacing, speed, params, fade, delta)
         if self.relative_gain:
             accel = accel + relative_speed_term(spacing, speed, dv, params)
         return accel, (h, c), params
@@ -261,7 +253,6 @@ class CompiledNet:
             kernel.KIND_LSTM_IDM if cfg.kind == "lstm_idm" else kernel.KIND_LSTM,
             float(cfg.delta), float(cfg.accel_limit),
             bool(cfg.kind == "lstm_idm" and "k_dv" in cfg.bounds), float(cfg.handover),
-            float(cfg.approach_fade),
         )  # fmt: skip
 
     def kernel_net(self) -> kernel.Net:

@@ -33,22 +33,13 @@ def _both(model: CarFollower, batch: Batch):
     return ref, model.compiled_net(to_numpy(params)).rollout(batch.numpy())
 
 
-def _far_behind(events: list) -> list:
-    """The events with each follower started 2.5× as far back: the approach fade's regime."""
-    return [type(e)(**{**e.__dict__, "spacing": e.spacing * 2.5}) for e in events]
-
-
 @pytest.mark.parametrize(
-    ("kind", "handover", "fade"),
-    [("lstm_idm", 0.0, 0.0), ("lstm_idm", 2.0, 0.0), ("lstm_idm", 1.0, 0.5), ("lstm", 0.0, 0.0)],
+    ("kind", "handover"), [("lstm_idm", 0.0), ("lstm_idm", 2.0), ("lstm", 0.0)]
 )
-def test_compiled_rollout_matches_torch(
-    kind: str, handover: float, fade: float, synthetic_events
-) -> None:
+def test_compiled_rollout_matches_torch(kind: str, handover: float, synthetic_events) -> None:
     torch.manual_seed(1)
-    config = ModelConfig(kind=kind, hidden=8, handover=handover, approach_fade=fade)  # type: ignore[arg-type]
-    events = synthetic_events[:6] if fade == 0 else _far_behind(synthetic_events[:6])
-    ref, out = _both(CarFollower(config), Batch.from_events(events))
+    model = CarFollower(ModelConfig(kind=kind, hidden=8, handover=handover))  # type: ignore[arg-type]
+    ref, out = _both(model, Batch.from_events(synthetic_events[:6]))
     np.testing.assert_allclose(out.spacing, ref.spacing.numpy(), atol=SPACING_ATOL_M)
     np.testing.assert_allclose(out.follower_speed, ref.follower_speed.numpy(), atol=1e-4)
     np.testing.assert_allclose(out.follower_accel, ref.follower_accel.numpy(), atol=ACCEL_ATOL)
@@ -149,25 +140,22 @@ def test_rollout_starts_from_the_given_state(small_model: CarFollower) -> None:
 
 
 @pytest.mark.parametrize(
-    ("kind", "loss", "handover", "fade"),
+    ("kind", "loss", "handover"),
     [
-        ("lstm_idm", "spacing_mse", 0.0, 0.0),
-        ("lstm_idm", "spacing_mse", 1.0, 0.0),
-        ("lstm_idm", "spacing_mse", 1.0, 0.5),
-        ("lstm", "spacing_rmse", 0.0, 0.0),
+        ("lstm_idm", "spacing_mse", 0.0),
+        ("lstm_idm", "spacing_mse", 1.0),
+        ("lstm", "spacing_rmse", 0.0),
     ],
 )
 def test_compiled_gradient_matches_autograd(
-    kind: str, loss: str, handover: float, fade: float, synthetic_events
+    kind: str, loss: str, handover: float, synthetic_events
 ) -> None:
     torch.manual_seed(2)
-    config = ModelConfig(kind=kind, hidden=8, handover=handover, approach_fade=fade)  # type: ignore[arg-type]
-    model = CarFollower(config)
+    model = CarFollower(ModelConfig(kind=kind, hidden=8, handover=handover))  # type: ignore[arg-type]
     ev = synthetic_events[0]
     stop = np.r_[ev.leader_speed[:12], np.zeros(len(ev) - 12)]
     crash = type(ev)(**{**ev.__dict__, "leader_speed": stop, "spacing": np.full(len(ev), 2.0)})
-    events = synthetic_events[:5] if fade == 0 else _far_behind(synthetic_events[:5])
-    batch = Batch.from_events([*events, crash])
+    batch = Batch.from_events([*synthetic_events[:5], crash])
     params = {n: p.detach().clone().requires_grad_() for n, p in model.named_parameters()}
     with torch.no_grad():
         assert model.torch_net(params).rollout(batch).collided[-1]  # the collision's rule too

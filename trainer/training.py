@@ -44,7 +44,6 @@ class TrainConfig:
     # MetaFollower's handover (s, 0: off; see ModelConfig.handover); the plain LSTM has none:
     # its free output can continue the observed acceleration by itself. 1 s: ablation round 5
     handover: float = 1.0
-    approach_fade: float = 0.0  # MetaFollower only; see ModelConfig.approach_fade (0: off)
     pretrain_iters: int = 400
     pretrain_batch: int = 128
     pretrain_lr: float = 3e-3
@@ -148,7 +147,6 @@ def build_model(
         feature_std=std,
         bounds={k: (float(lo), float(hi)) for k, (lo, hi) in config.head_bounds.items()},
         handover=config.handover if kind == "lstm_idm" else 0.0,
-        approach_fade=config.approach_fade if kind == "lstm_idm" else 0.0,
     )
     torch.manual_seed(seed)
     return CarFollower(cfg, init_idm=init_idm)
