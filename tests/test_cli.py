@@ -30,7 +30,7 @@ ROW_KEYS = {
 }
 
 
-def test_evaluate_quick_on_synthetic_gives_all_eight_rows(tmp_path, synthetic_csv, capsys) -> None:
+def test_evaluate_quick_on_synthetic_gives_every_row(tmp_path, synthetic_csv, capsys) -> None:
     prefix = tmp_path / "report"
     assert (
         main(
@@ -56,6 +56,12 @@ def test_evaluate_quick_on_synthetic_gives_all_eight_rows(tmp_path, synthetic_cs
         assert row["spacing_mse"] > 0 and row["query_events"] > 0
     assert report["split"][0]["test_drivers"] and report["seeds"] == [0]
     assert report["wall_seconds"] > 0
+    # the pooled laws with the handover: calibrated on their own, scored apart
+    by_name = {r["model"]: r["spacing_mse"] for r in report["rows"]}
+    assert by_name["idm_handover"] != by_name["idm"] and by_name["ghr_handover"] != by_name["ghr"]
+    classical = next(j for j in report["jobs"] if j["family"] == "classical")
+    assert set(classical["ghr_handover_params"]) == {"alpha", "m", "l"}
+    assert classical["idm_handover_params"] != classical["idm_params"]
     md = (tmp_path / "report.md").read_text()
     assert "MetaFollower" in md and "| model |" in md
 
