@@ -3,7 +3,9 @@
 Reads an evaluation report (`trainer evaluate … --out PREFIX`: its splits and the pooled laws'
 parameters of every fold and seed), rolls the same laws over the same test drivers' query
 events with and without MetaFollower's handover, and prints the pooled mean and the driver
-median as the report computes them; the rows without it reproduce the report's:
+median as the report computes them; the rows without it reproduce the report's. (The
+evaluation's own `ghr_handover` and `idm_handover` rows calibrate the laws with the handover;
+this re-scores the parameters calibrated without it.)
 
     python -m bench.handover_laws reports/zalazone-5fold.json --events data/zalazone.csv
 """
