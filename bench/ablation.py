@@ -41,6 +41,7 @@ def main() -> None:
         "(rates=start ignores the learned rates); one extra personalised row each",
     )
     args = p.parse_args()
+    version = code_version()  # the code this run imported, not what the tree holds at its end
     torch.set_num_threads(1)
     tc = replace(
         TrainConfig(), **{k: json.loads(v) for k, v in (a.split("=", 1) for a in args.set)}
@@ -81,7 +82,7 @@ def main() -> None:
     shares = [float(c) / max(steps, 1) for c in np.atleast_1d(counts)]
     print(json.dumps({
         "fold": args.fold, "seed": args.seed, "set": args.set, "adapt": args.adapt,
-        "variants": args.variant, **code_version(),
+        "variants": args.variant, **version,
         "steps_at_bound": dict(zip(model.config.param_names, shares, strict=False)),
         "seconds": time.perf_counter() - t0, "best_iteration": info["meta_best_iteration"],
         **{f"{k}_mean": float(np.mean(v)) for k, v in rows.items()},

@@ -156,7 +156,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--jobs", type=int, default=2, help="worker processes (2)")
     p.add_argument("--quick", action="store_true", help="one fixed split, few iterations (~5 min)")
-    p.add_argument("--models", nargs="+", help="subset of the eight rows")
+    p.add_argument("--models", nargs="+", help="subset of the rows (default: all)")
     p.add_argument(
         "--checkpoint",
         help="directory keeping each finished job; a re-run with the same settings resumes there",
