@@ -40,6 +40,14 @@ def main() -> None:
         help="test-time only: NAME:field=JSON,... overrides of the trained AdaptConfig "
         "(rates=start ignores the learned rates); one extra personalised row each",
     )
+    p.add_argument(
+        "--test-order",
+        choices=["chronological", "shuffled"],
+        default="chronological",
+        help="shuffled: each test driver's events in a seeded random order before the 1 : 2 "
+        "support/query split, so support and query come from the same conditions (a "
+        "diagnostic of how much the chronological split's shift costs, not the benchmark)",
+    )
     args = p.parse_args()
     version = code_version()  # the code this run imported, not what the tree holds at its end
     torch.set_num_threads(1)
@@ -61,7 +69,10 @@ def main() -> None:
     rows: dict[str, list[float]] = {"start": [], "personalised": [], "unguarded": []}
     rows |= {f"personalised[{name}]": [] for name in variants}
     at_bound: list[tuple[int, np.ndarray]] = []
+    rng = np.random.default_rng(args.seed)
     for evs in split.test.values():
+        if args.test_order == "shuffled":
+            evs = [evs[i] for i in rng.permutation(len(evs))]
         support, query = split_support_query(evs)
         q = Batch.from_events(query).numpy()
 
@@ -82,7 +93,7 @@ def main() -> None:
     shares = [float(c) / max(steps, 1) for c in np.atleast_1d(counts)]
     print(json.dumps({
         "fold": args.fold, "seed": args.seed, "set": args.set, "adapt": args.adapt,
-        "variants": args.variant, **version,
+        "variants": args.variant, "test_order": args.test_order, **version,
         "steps_at_bound": dict(zip(model.config.param_names, shares, strict=False)),
         "seconds": time.perf_counter() - t0, "best_iteration": info["meta_best_iteration"],
         **{f"{k}_mean": float(np.mean(v)) for k, v in rows.items()},
