@@ -293,7 +293,7 @@ class CompiledNet:
 
 class FixedLaw:
     """A stateless classical law (IDM or GHR) with fixed parameters [..., P] that broadcast;
-    `handover` as `ModelConfig.handover` (the evaluation's classical rows have none)."""
+    `handover` as `ModelConfig.handover` (0: the law as published)."""
 
     stateful = False
 
