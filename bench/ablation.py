@@ -21,7 +21,7 @@ from metafollower.backend import to_numpy
 from metafollower.events import group_by_driver, read_events
 from metafollower.personalize import Adapter
 from metafollower.simulate import Batch, spacing_mse
-from trainer.evaluate import EvalConfig, steps_at_bounds, vehicle_folds
+from trainer.evaluate import EvalConfig, Split, steps_at_bounds, vehicle_folds, vehicle_of
 from trainer.report import code_version
 from trainer.training import TrainConfig, split_support_query, train_network
 
@@ -30,6 +30,12 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--events", default="data/zalazone.csv")
     p.add_argument("--fold", type=int, default=0)
+    p.add_argument(
+        "--train-events",
+        help="with --test-events: train on this file, test on that one (a shift check) "
+        "instead of a fold of --events",
+    )
+    p.add_argument("--test-events")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", nargs="*", default=[], help="TrainConfig field=JSON value")
     p.add_argument("--adapt", nargs="*", default=[], help="AdaptConfig field=JSON value")
@@ -56,7 +62,16 @@ def main() -> None:
     )
     over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in args.adapt)}
     tc = replace(tc, adapt=replace(tc.adapt, **over))
-    split = vehicle_folds(group_by_driver(read_events(args.events)), 5, seed=args.seed)[args.fold]
+    if (args.train_events is None) != (args.test_events is None):
+        p.error("--train-events and --test-events go together")
+    if args.train_events:
+        train, test = (
+            group_by_driver(read_events(f)) for f in (args.train_events, args.test_events)
+        )
+        split = Split(-1, train, test, sorted({vehicle_of(d) for d in test}))
+    else:
+        drivers = group_by_driver(read_events(args.events))
+        split = vehicle_folds(drivers, 5, seed=args.seed)[args.fold]
     t0 = time.perf_counter()
     trained = train_network("lstm_idm", split.train, tc, seed=args.seed,
                             pooled_de=EvalConfig().pooled_de)  # fmt: skip
@@ -92,7 +107,9 @@ def main() -> None:
     counts = np.sum([c for _, c in at_bound], axis=0) if at_bound else np.zeros(0)
     shares = [float(c) / max(steps, 1) for c in np.atleast_1d(counts)]
     print(json.dumps({
-        "fold": args.fold, "seed": args.seed, "set": args.set, "adapt": args.adapt,
+        "fold": split.fold, "seed": args.seed,
+        "transfer": [args.train_events, args.test_events] if args.train_events else None,
+        "set": args.set, "adapt": args.adapt,
         "variants": args.variant, "test_order": args.test_order, **version,
         "steps_at_bound": dict(zip(model.config.param_names, shares, strict=False)),
         "seconds": time.perf_counter() - t0, "best_iteration": info["meta_best_iteration"],
