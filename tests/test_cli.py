@@ -142,6 +142,24 @@ def test_train_writes_a_loadable_artifact(tmp_path, synthetic_csv) -> None:
     assert set(training["meta_validation_drivers"]).isdisjoint(training["meta_train_drivers"])
 
 
+def test_synthetic_drivers_join_meta_training_only(tmp_path, synthetic_csv) -> None:
+    from metafollower.events import group_by_driver, read_events
+    from trainer.training import TrainConfig, synthetic_drivers
+
+    real = read_events(synthetic_csv)
+    added = synthetic_drivers(TrainConfig(synthetic_drivers=3, synthetic_events=5), real, seed=1)
+    assert len(added) == 3 and set(added).isdisjoint(group_by_driver(real))
+    assert {(e.dt, len(e)) for evs in added.values() for e in evs} == {(real[0].dt, len(real[0]))}
+    assert synthetic_drivers(TrainConfig(), real, seed=1) == {}
+    out = tmp_path / "artifact"
+    args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
+    assert main([*args, "--synthetic-drivers", "3"]) == 0
+    training = load_artifact(out).manifest.training
+    assert len(training["synthetic_drivers"]) == 3
+    assert set(training["synthetic_drivers"]).isdisjoint(training["meta_validation_drivers"])
+    assert load_artifact(out).manifest.data.drivers == 6  # the data summary: the real drivers
+
+
 def test_subset_keeps_the_matching_drivers_or_the_others(tmp_path, synthetic_csv) -> None:
     from metafollower.events import group_by_driver, read_events
 

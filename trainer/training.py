@@ -84,6 +84,13 @@ class TrainConfig:
             scope="all", learned_lr=True, max_events=24, guard_tolerance=0.5
         )
     )
+    # Synthetic IDM drivers added to the meta-train drivers (never to meta-validation, the
+    # normalisation or the pooled IDM the head starts from), their parameters drawn from
+    # `metafollower.synthetic.IDENTIFICATION_RANGES` (T 0.8–2.5 s): a physics prior for
+    # behaviour the real training drivers do not span, e.g. ACC gaps from human drivers only
+    # (reports/ablation.md, round 9). 0: none.
+    synthetic_drivers: int = 0
+    synthetic_events: int = 40  # per synthetic driver, 15 s each
     finetune_steps: int = 20  # baselines: Adam steps on the support events
     finetune_lr: float = 1e-3
     scratch_iters: int = 150  # "LSTM, no pre-train": Adam steps from a random init
@@ -638,6 +645,7 @@ class TrainedNetwork:
             "pretrain_loss_last": info["pretrain_final_loss"],
             "meta_train_drivers": info["meta_train_drivers"],
             "meta_validation_drivers": info["meta_validation_drivers"],
+            "synthetic_drivers": info["synthetic_drivers"],
             "meta_validation": info["meta_validation"],
             "meta_best_iteration": info["meta_best_iteration"],
             "inner_rates": (
@@ -695,10 +703,14 @@ def train_network(
     train_ids, val_ids = split_validation_drivers(
         names, share=config.meta_validation_share, seed=seed
     )
-    train = {d: drivers[d] for d in train_ids}
-    events = [e for d in train_ids for e in drivers[d]]
+    events = [e for d in train_ids for e in drivers[d]]  # the real ones
+    train = {d: drivers[d] for d in train_ids} | synthetic_drivers(config, events, seed=seed)
     pool = Batch.from_events(events)
-    info: dict[str, Any] = {"meta_train_drivers": train_ids, "meta_validation_drivers": val_ids}
+    info: dict[str, Any] = {
+        "meta_train_drivers": train_ids,
+        "meta_validation_drivers": val_ids,
+        "synthetic_drivers": sorted(set(train) - set(train_ids)),
+    }
     pooled_idm = None
     init = None
     if kind == "lstm_idm":
@@ -717,15 +729,20 @@ def train_network(
     ):
         losses = pretrain_with_driver_biases(
             model,
-            {d: Batch.from_events(drivers[d]) for d in train_ids},
+            {d: Batch.from_events(evs) for d, evs in train.items()},
             config,
             seed=seed,
             progress=progress,
             label=f"pre-train {kind}",
         )
     else:
+        pretrain_pool = (
+            pool
+            if len(train) == len(train_ids)
+            else Batch.from_events([e for evs in train.values() for e in evs])
+        )
         losses = pretrain(
-            model, pool, config, seed=seed, progress=progress, label=f"pre-train {kind}"
+            model, pretrain_pool, config, seed=seed, progress=progress, label=f"pre-train {kind}"
         )
     info["pretrain_seconds"] = time.perf_counter() - t0
     info["pretrain_final_loss"] = float(np.mean(losses[-20:])) if losses else None
@@ -765,6 +782,26 @@ def train_network(
     info["meta_query_loss"] = history["query_loss"]
     info["seconds"] = time.perf_counter() - started
     return TrainedNetwork(model, config, rates, pretrained, pooled_idm, info)
+
+
+def synthetic_drivers(
+    config: TrainConfig, real: Sequence[Event], *, seed: int
+) -> dict[str, list[Event]]:
+    """`config.synthetic_drivers` seeded synthetic IDM drivers at the real events' dt and
+    length, named synth…@idm so that no real driver id can clash."""
+    from metafollower.synthetic import generate, identification_drivers
+
+    n = config.synthetic_drivers
+    if n <= 0:
+        return {}
+    dt, samples = real[0].dt, max(len(e) for e in real)
+    params = identification_drivers(n, seed=seed + 104_729)
+    events = generate(params=params, events_per_driver=config.synthetic_events,
+                      seconds=samples * dt, dt=dt, seed=seed + 104_729, prefix="synth")  # fmt: skip
+    out: dict[str, list[Event]] = {}
+    for e in events:
+        out.setdefault(e.driver_id, []).append(e)
+    return out
 
 
 def split_validation_drivers(
