@@ -35,13 +35,13 @@ IDENTIFICATION_RANGES = {
 }
 
 
-def identification_drivers(n: int, *, seed: int) -> list[IDMParams]:
-    """n drivers with parameters drawn uniformly from IDENTIFICATION_RANGES."""
+def identification_drivers(
+    n: int, *, seed: int, ranges: dict[str, tuple[float, float]] = IDENTIFICATION_RANGES
+) -> list[IDMParams]:
+    """n drivers with parameters drawn uniformly from `ranges` (IDENTIFICATION_RANGES)."""
     rng = np.random.default_rng(seed)
     return [
-        IDMParams(
-            **{k: float(rng.uniform(lo, hi)) for k, (lo, hi) in IDENTIFICATION_RANGES.items()}
-        )
+        IDMParams(**{k: float(rng.uniform(lo, hi)) for k, (lo, hi) in ranges.items()})
         for _ in range(n)
     ]
 

@@ -86,11 +86,12 @@ class TrainConfig:
     )
     # Synthetic IDM drivers added to the meta-train drivers (never to meta-validation, the
     # normalisation or the pooled IDM the head starts from), their parameters drawn from
-    # `metafollower.synthetic.IDENTIFICATION_RANGES` (T 0.8–2.5 s): a physics prior for
+    # `metafollower.synthetic.IDENTIFICATION_RANGES` (T from `synthetic_time_gap`): a prior for
     # behaviour the real training drivers do not span, e.g. ACC gaps from human drivers only
     # (reports/ablation.md, round 9). 0: none.
     synthetic_drivers: int = 0
     synthetic_events: int = 40  # per synthetic driver, 15 s each
+    synthetic_time_gap: tuple[float, float] = (0.8, 2.5)  # s: the range their T is drawn from
     finetune_steps: int = 20  # baselines: Adam steps on the support events
     finetune_lr: float = 1e-3
     scratch_iters: int = 150  # "LSTM, no pre-train": Adam steps from a random init
@@ -789,13 +790,15 @@ def synthetic_drivers(
 ) -> dict[str, list[Event]]:
     """`config.synthetic_drivers` seeded synthetic IDM drivers at the real events' dt and
     length, named synth…@idm so that no real driver id can clash."""
-    from metafollower.synthetic import generate, identification_drivers
+    from metafollower.synthetic import IDENTIFICATION_RANGES, generate, identification_drivers
 
     n = config.synthetic_drivers
     if n <= 0:
         return {}
     dt, samples = real[0].dt, max(len(e) for e in real)
-    params = identification_drivers(n, seed=seed + 104_729)
+    lo, hi = config.synthetic_time_gap
+    ranges = IDENTIFICATION_RANGES | {"T": (float(lo), float(hi))}
+    params = identification_drivers(n, seed=seed + 104_729, ranges=ranges)
     events = generate(params=params, events_per_driver=config.synthetic_events,
                       seconds=samples * dt, dt=dt, seed=seed + 104_729, prefix="synth")  # fmt: skip
     out: dict[str, list[Event]] = {}
