@@ -25,7 +25,7 @@ from metafollower.adapt import (
 )
 from metafollower.artifact import DataSummary, Manifest, save_artifact
 from metafollower.backend import to_numpy
-from metafollower.events import Event
+from metafollower.events import Event, group_by_driver
 from metafollower.idm import HEAD_BOUNDS, IDMParams
 from metafollower.model import CarFollower, ModelConfig, ModelKind, equilibrium_gap_of
 from metafollower.personalize import Adapter, adaptation_batch, start_of
@@ -705,12 +705,13 @@ def train_network(
         names, share=config.meta_validation_share, seed=seed
     )
     events = [e for d in train_ids for e in drivers[d]]  # the real ones
-    train = {d: drivers[d] for d in train_ids} | synthetic_drivers(config, events, seed=seed)
+    synthetic = synthetic_drivers(config, events, seed=seed)
+    train = {d: drivers[d] for d in train_ids} | synthetic
     pool = Batch.from_events(events)
     info: dict[str, Any] = {
         "meta_train_drivers": train_ids,
         "meta_validation_drivers": val_ids,
-        "synthetic_drivers": sorted(set(train) - set(train_ids)),
+        "synthetic_drivers": sorted(synthetic),
     }
     pooled_idm = None
     init = None
@@ -738,9 +739,7 @@ def train_network(
         )
     else:
         pretrain_pool = (
-            pool
-            if len(train) == len(train_ids)
-            else Batch.from_events([e for evs in train.values() for e in evs])
+            Batch.from_events([e for evs in train.values() for e in evs]) if synthetic else pool
         )
         losses = pretrain(
             model, pretrain_pool, config, seed=seed, progress=progress, label=f"pre-train {kind}"
@@ -801,10 +800,7 @@ def synthetic_drivers(
     params = identification_drivers(n, seed=seed + 104_729, ranges=ranges)
     events = generate(params=params, events_per_driver=config.synthetic_events,
                       seconds=samples * dt, dt=dt, seed=seed + 104_729, prefix="synth")  # fmt: skip
-    out: dict[str, list[Event]] = {}
-    for e in events:
-        out.setdefault(e.driver_id, []).append(e)
-    return out
+    return group_by_driver(events)
 
 
 def split_validation_drivers(

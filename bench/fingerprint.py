@@ -1,0 +1,47 @@
+"""Train one fold with the shipped recipe and print a fingerprint of the result (JSON).
+
+Two runs that print the same `weights_sha256` trained the same network to the bit:
+
+    python -m bench.fingerprint --fold 1 --seed 0
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+
+import torch
+
+from metafollower.events import group_by_driver, read_events
+from trainer.evaluate import EvalConfig, vehicle_folds
+from trainer.report import code_version
+from trainer.training import TrainConfig, train_network
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--events", default="data/zalazone.csv")
+    p.add_argument("--fold", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args()
+    version = code_version()
+    torch.set_num_threads(1)
+    drivers = group_by_driver(read_events(args.events))
+    split = vehicle_folds(drivers, 5, seed=args.seed)[args.fold]
+    trained = train_network("lstm_idm", split.train, TrainConfig(), seed=args.seed,
+                            pooled_de=EvalConfig().pooled_de)  # fmt: skip
+    digest = hashlib.sha256()
+    for name, p_ in sorted(trained.adapter().model.named_parameters()):
+        digest.update(name.encode() + p_.detach().numpy().tobytes())
+    info = trained.info
+    print(json.dumps({
+        "fold": args.fold, "seed": args.seed, **version,
+        "weights_sha256": digest.hexdigest(),
+        "pooled_idm_spacing_mse": info.get("pooled_idm_spacing_mse"),
+        "best_iteration": info["meta_best_iteration"], "meta_validation": info["meta_validation"],
+    }))  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
