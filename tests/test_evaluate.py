@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from metafollower.events import Event
+from trainer.breakdown import band_order, breakdown, worst_shares
 from trainer.evaluate import (
     aggregate,
     gains,
@@ -11,7 +12,7 @@ from trainer.evaluate import (
     seeded_vehicle_folds,
     vehicle_folds,
 )
-from trainer.report import code_version, markdown
+from trainer.report import _breakdown_lines, code_version, markdown
 
 
 def _result(driver: str, scores: list[float]) -> dict:
@@ -153,3 +154,40 @@ def test_report_states_code_data_seeds_and_gains(tmp_path) -> None:
     assert "6 distinct query events per model, each scored once per seed (2 seeds: 0, 1)" in md
     assert "| `metafollower` | `metafollower_zero_shot` | 2.67 → " in md
     assert "- seed 0, fold 0: test vehicles V0" in md and "- seed 1, fold 0: test vehicles V1" in md
+
+
+def _query_event(driver: str, name: str, spacing: float, speed: float) -> Event:
+    n = 5
+    s, v = np.full(n, spacing), np.full(n, speed)
+    return Event(driver, name, 0.1, s, v, v.copy(), np.zeros(n))
+
+
+def test_breakdown_groups_by_condition_and_time_gap_and_weighs_the_worst() -> None:
+    # A@ACC-S at 1.5 s, B@ACC-L at 4.5 s, C@human crawling at 2 m/s; two events each
+    drivers = {"A@ACC-S": (15.0, 10.0), "B@ACC-L": (45.0, 10.0), "C@human": (10.0, 2.0)}
+    events = [_query_event(d, f"{d}.e{i}", s, v) for d, (s, v) in drivers.items() for i in range(2)]
+    scores = {"idm": {"A@ACC-S": [2.0, 2.0], "B@ACC-L": [40.0, 0.0], "C@human": [4.0, 4.0]}}
+    scores["metafollower"] = {"A@ACC-S": [1.0, 1.0], "B@ACC-L": [30.0, 30.0], "C@human": [1.0, 3.0]}
+    outputs = [
+        {
+            "seed": 0,
+            "fold": 0,
+            "results": {m: [_result(d, v) for d, v in by.items()] for m, by in scores.items()},
+        }
+    ]
+    got = breakdown(outputs, events, ["idm", "metafollower"])
+    cond = got["by_condition"]
+    assert cond["events"] == {"ACC-S": 2, "ACC-L": 2, "human": 2}
+    assert cond["rows"]["metafollower"] == {"ACC-S": 1.0, "ACC-L": 30.0, "human": 2.0}
+    gaps = got["by_time_gap"]
+    assert gaps["events"] == {"1–2 s": 2, "≥ 4 s": 2, "slow (≤ 5 m/s)": 2}
+    assert gaps["rows"]["idm"] == {"1–2 s": 2.0, "≥ 4 s": 20.0, "slow (≤ 5 m/s)": 4.0}
+    assert set(gaps["events"]) <= set(band_order())
+    # 6 rollouts: the worst 1 % and 5 % are both its single worst one
+    assert got["worst_shares"]["idm"]["worst_1pct"] == pytest.approx(40 / 52)
+    assert got["worst_shares"]["metafollower"]["worst_5pct"] == pytest.approx(30 / 66)
+    assert worst_shares(list(range(1, 101)))["worst_5pct"] == pytest.approx(490 / 5050)
+    md = _breakdown_lines({"breakdown": got})
+    assert "| model | ACC-L (2) | ACC-S (2) | human (2) |" in md
+    assert "| `metafollower` | 30.00 (1.50) | 1.00 (0.50) | 2.00 (0.50) |" in md
+    assert any("`idm` 77 % / 77 %" in line for line in md)

@@ -27,6 +27,7 @@ from metafollower.events import Event
 from metafollower.inference import Weights, settle
 from metafollower.model import CarFollower, ModelKind, equilibrium_gap_of, static_params
 from metafollower.simulate import Batch, Rollout, rollout, spacing_mse, speed_mse
+from trainer.breakdown import breakdown
 from trainer.calibrate import DEConfig, calibrate
 from trainer.training import (
     TrainConfig,
@@ -634,12 +635,15 @@ def run_evaluation(
     started = time.perf_counter()
     jobs = max(1, min(jobs, os.cpu_count() or 1, len(job_keys(splits, seeds, families))))
     outputs = run_jobs(splits, config, seeds, jobs=jobs, families=families, checkpoint=checkpoint)
-    rows, fold_rows, per_driver = aggregate(outputs, [m for m in MODEL_NAMES if m in models])
+    names = [m for m in MODEL_NAMES if m in models]
+    rows, fold_rows, per_driver = aggregate(outputs, names)
+    test_events = (e for s in splits for evs in s.test.values() for e in evs)
     return {
         "rows": rows,
         "fold_rows": fold_rows,
         "per_driver_spacing_mse": per_driver,
         "gains": gains(rows, per_driver),
+        "breakdown": breakdown(outputs, test_events, names),
         "split": [
             {
                 "seed": s.seed,

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from trainer.breakdown import SLOW, band_order
 from trainer.evaluate import MODEL_LABELS
 
 
@@ -275,6 +276,52 @@ def _settled_lines(report: dict[str, Any]) -> list[str]:
     return [*lines, ""]
 
 
+def _group_table(part: dict[str, Any], order: list[str], title: str) -> list[str]:
+    """One breakdown table: a column per group (its distinct query events), a row per model,
+    each cell its mean spacing MSE and, in brackets, that over pooled IDM's in the group."""
+    groups = [g for g in order if g in part["events"]]
+    idm = part["rows"].get("idm", {})
+    lines = [
+        f"| {title} | " + " | ".join(f"{g} ({part['events'][g]})" for g in groups) + " |",
+        "|---|" + "---:|" * len(groups),
+    ]
+    for name, means in part["rows"].items():
+        cells = []
+        for g in groups:
+            ratio = means[g] / idm[g] if idm.get(g) else None
+            cells.append(_fmt(means.get(g)) + ("" if ratio is None else f" ({ratio:.2f})"))
+        lines.append(f"| `{name}` | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
+def _breakdown_lines(report: dict[str, Any]) -> list[str]:
+    """Where each row's error lies (trainer.breakdown): groups fixed by the data alone."""
+    parts = report.get("breakdown")
+    if not parts:
+        return []
+    worst = parts["worst_shares"]
+    lines = [
+        "## Where the error lies (a diagnostic beside the table above)",
+        "",
+        "Mean spacing MSE (m²) over the query events of each group and the seeds; in brackets, "
+        "over pooled IDM's on the same events. Column heads give the distinct query events.",
+        "",
+        *_group_table(parts["by_condition"], sorted(parts["by_condition"]["events"]), "model"),
+        "By the query event's observed time gap (mean spacing / mean follower speed; events "
+        f"slower than {SLOW:g} m/s on average apart):",
+        "",
+        *_group_table(parts["by_time_gap"], band_order(), "model"),
+        "Share of each row's summed spacing MSE in its worst rollouts (all folds and seeds): "
+        + "; ".join(
+            f"`{name}` {100 * w['worst_1pct']:.0f} % / {100 * w['worst_5pct']:.0f} %"
+            for name, w in worst.items()
+        )
+        + " (worst 1 % / worst 5 %).",
+        "",
+    ]
+    return lines
+
+
 def markdown(report: dict[str, Any]) -> str:
     first = report["rows"][0] if report["rows"] else {}
     query_events, seeds = first.get("query_events", 0), len(report["seeds"])
@@ -303,6 +350,7 @@ def markdown(report: dict[str, Any]) -> str:
         *_meta_lines(report),
         *_bound_lines(report),
         *_settled_lines(report),
+        *_breakdown_lines(report),
     ]
     if len(report["split"]) > 1 or len(report["seeds"]) > 1:
         lines += _fold_table(report)
