@@ -29,17 +29,24 @@ def condition_of(driver_id: str) -> str:
 
 def band_order() -> list[str]:
     """The bands of `time_gap_band` in reading order."""
+    return list(_BANDS)
+
+
+def _band_labels() -> tuple[str, ...]:
     edges = (0.0, *TIME_GAP_EDGES)
     bands = [f"{lo:g}–{hi:g} s" for lo, hi in pairwise(edges)]
-    return [*bands, f"≥ {TIME_GAP_EDGES[-1]:g} s", f"slow (≤ {SLOW:g} m/s)"]
+    return (*bands, f"≥ {TIME_GAP_EDGES[-1]:g} s", f"slow (≤ {SLOW:g} m/s)")
+
+
+_BANDS = _band_labels()  # built once: time_gap_band runs per query event
 
 
 def time_gap_band(event: Event) -> str:
     """The event's observed time gap (mean spacing / mean follower speed) as a band."""
     speed = float(np.mean(event.follower_speed))
     if speed <= SLOW:
-        return band_order()[-1]
-    return band_order()[bisect_right(TIME_GAP_EDGES, float(np.mean(event.spacing)) / speed)]
+        return _BANDS[-1]
+    return _BANDS[bisect_right(TIME_GAP_EDGES, float(np.mean(event.spacing)) / speed)]
 
 
 def _scores(outputs: Iterable[dict[str, Any]], name: str) -> list[tuple[str, str, float]]:

@@ -276,13 +276,13 @@ def _settled_lines(report: dict[str, Any]) -> list[str]:
     return [*lines, ""]
 
 
-def _group_table(part: dict[str, Any], order: list[str], title: str) -> list[str]:
+def _group_table(part: dict[str, Any], order: list[str]) -> list[str]:
     """One breakdown table: a column per group (its distinct query events), a row per model,
     each cell its mean spacing MSE and, in brackets, that over pooled IDM's in the group."""
     groups = [g for g in order if g in part["events"]]
     idm = part["rows"].get("idm", {})
     lines = [
-        f"| {title} | " + " | ".join(f"{g} ({part['events'][g]})" for g in groups) + " |",
+        "| model | " + " | ".join(f"{g} ({part['events'][g]})" for g in groups) + " |",
         "|---|" + "---:|" * len(groups),
     ]
     for name, means in part["rows"].items():
@@ -306,11 +306,11 @@ def _breakdown_lines(report: dict[str, Any]) -> list[str]:
         "Mean spacing MSE (m²) over the query events of each group and the seeds; in brackets, "
         "over pooled IDM's on the same events. Column heads give the distinct query events.",
         "",
-        *_group_table(parts["by_condition"], sorted(parts["by_condition"]["events"]), "model"),
+        *_group_table(parts["by_condition"], sorted(parts["by_condition"]["events"])),
         "By the query event's observed time gap (mean spacing / mean follower speed; events "
         f"slower than {SLOW:g} m/s on average apart):",
         "",
-        *_group_table(parts["by_time_gap"], band_order(), "model"),
+        *_group_table(parts["by_time_gap"], band_order()),
         "Share of each row's summed spacing MSE in its worst rollouts (all folds and seeds): "
         + "; ".join(
             f"`{name}` {100 * w['worst_1pct']:.0f} % / {100 * w['worst_5pct']:.0f} %"
