@@ -16,21 +16,29 @@ from trainer.evaluate import MODEL_LABELS
 
 
 def machine() -> dict[str, Any]:
-    cpu = platform.processor() or platform.machine()
+    """The CPU, its widest vector extension and the numeric libraries: trained weights differ
+    between machines that differ in these (reports/ablation.md, round 11)."""
+    import os
+    from importlib.metadata import version
+
+    cpu, flags = platform.processor() or platform.machine(), set()
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
                 cpu = line.split(":", 1)[1].strip()
+            elif line.startswith("flags"):
+                flags = set(line.split(":", 1)[1].split())
                 break
     except OSError:
         pass
-    import os
-
+    simd = next((f for f in ("avx512f", "avx2", "sse4_2") if f in flags), "unknown")
     return {
         "cpu": cpu,
+        "simd": simd,
         "cores": os.cpu_count(),
         "python": platform.python_version(),
         "torch": torch.__version__,
+        **{lib: version(lib) for lib in ("numpy", "numba", "scipy")},
         "platform": platform.platform(),
     }
 
