@@ -219,7 +219,7 @@ def item_counts(session: Session, job_id: str) -> dict[str, int]:
         .where(JobItem.job_id == job_id)
         .group_by(JobItem.status)
     )
-    return {status: int(n) for status, n in session.execute(query).tuples()}
+    return {status: int(n) for status, n in session.execute(query).all()}
 
 
 def rate(job: Job, counts: dict[str, int]) -> dict[str, Any]:
