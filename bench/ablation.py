@@ -113,6 +113,8 @@ def main() -> None:
         "variants": args.variant, "test_order": args.test_order, **version,
         "steps_at_bound": dict(zip(model.config.param_names, shares, strict=False)),
         "seconds": time.perf_counter() - t0, "best_iteration": info["meta_best_iteration"],
+        "meta_validation": info["meta_validation"],
+        "meta_validation_average": info["meta_validation_average"],
         **{f"{k}_mean": float(np.mean(v)) for k, v in rows.items()},
         **{f"{k}_median": float(np.median(v)) for k, v in rows.items()},
         "per_driver": {k: dict(zip(split.test, v, strict=True)) for k, v in rows.items()},

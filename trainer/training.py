@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -56,6 +56,10 @@ class TrainConfig:
     query_events: int = 16
     meta_lr: float = 1e-3
     eval_every: int = 25  # MAML outer steps between validation checks
+    # Checkpoint averaging: the mean of the weights (and log rates) at the validation checks
+    # after the start, a variance cut along one outer trajectory. "select": kept where it
+    # scores better on the validation drivers than the best single check; "always": kept.
+    checkpoint_average: Literal["off", "select", "always"] = "off"
     meta_validation_share: float = 0.15  # drivers held out to pick the best MAML step
     rate_lr: float = 2e-2  # Meta-SGD: Adam rate of the log inner rates
     outer_clip: float = 10.0
@@ -553,6 +557,7 @@ class _Selection:
             "validation": [],
         }
         self.best: tuple[float, int, dict[str, torch.Tensor]] | None = None
+        self.checkpoints: list[dict[str, torch.Tensor]] = []  # for checkpoint_average
 
     def check(self, it: int) -> None:
         c = self.config
@@ -560,13 +565,28 @@ class _Selection:
             return
         score = personalized_validation(self.model, self.validation, c, self.rates, self.share)
         self.history["validation"].append((it, score))
+        snapshot = _snapshot(self.model, self.rates)
+        if it > 0 and c.checkpoint_average != "off":
+            self.checkpoints.append(snapshot)
         if self.best is None or score < self.best[0]:
-            self.best = (score, it, _snapshot(self.model, self.rates))
+            self.best = (score, it, snapshot)
 
     def keep_best(self) -> None:
-        if self.best is not None:
+        if self.best is None:
+            return
+        _restore(self.model, self.rates, self.best[2])
+        self.history["best_iteration"] = self.best[1]
+        if len(self.checkpoints) < 2:
+            return
+        mean = {k: torch.stack([s[k] for s in self.checkpoints]).mean(0) for k in self.best[2]}
+        _restore(self.model, self.rates, mean)
+        c = self.config
+        score = personalized_validation(self.model, self.validation, c, self.rates, self.share)
+        self.history["validation_average"] = score
+        if c.checkpoint_average == "always" or score < self.best[0]:
+            self.history["best_iteration"] = "average"
+        else:
             _restore(self.model, self.rates, self.best[2])
-            self.history["best_iteration"] = self.best[1]
 
 
 def _snapshot(model: CarFollower, rates: InnerRates | None) -> dict[str, torch.Tensor]:
@@ -648,6 +668,7 @@ class TrainedNetwork:
             "meta_validation_drivers": info["meta_validation_drivers"],
             "synthetic_drivers": info["synthetic_drivers"],
             "meta_validation": info["meta_validation"],
+            "meta_validation_average": info["meta_validation_average"],
             "meta_best_iteration": info["meta_best_iteration"],
             "inner_rates": (
                 {n: r.flatten().tolist() for n, r in inner_lrs.items()} if inner_lrs else None
@@ -778,6 +799,7 @@ def train_network(
         )
     info["meta_seconds"] = time.perf_counter() - t0
     info["meta_validation"] = history["validation"]
+    info["meta_validation_average"] = history.get("validation_average")
     info["meta_best_iteration"] = history.get("best_iteration")
     info["meta_query_loss"] = history["query_loss"]
     info["seconds"] = time.perf_counter() - started
