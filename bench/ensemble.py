@@ -1,0 +1,112 @@
+"""What an ensemble of training seeds could buy: each seed's personalised query rollouts of
+one fold, then their spacing averaged over seeds and scored (a diagnostic, not a model: the
+average of closed-loop trajectories is no closed loop of its own).
+
+    python -m bench.ensemble train --fold 0 --seed 1 --out runs/ensemble/f0-s1.npz
+    python -m bench.ensemble score runs/ensemble/*.npz
+
+Every seed trains on the same partition (`--partition-seed`, default 0: the ablation's folds),
+so the seeds differ in their training draws only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from metafollower.backend import to_numpy
+from metafollower.events import group_by_driver, read_events
+from metafollower.simulate import Batch, closed_loop_mask
+from trainer.evaluate import EvalConfig, vehicle_folds
+from trainer.report import code_version
+from trainer.training import TrainConfig, split_support_query, train_network
+
+
+def train(args: argparse.Namespace) -> None:
+    """One seed of one fold: the personalised and the start's query spacing per driver."""
+    torch.set_num_threads(1)
+    drivers = group_by_driver(read_events(args.events))
+    split = vehicle_folds(drivers, 5, seed=args.partition_seed)[args.fold]
+    trained = train_network("lstm_idm", split.train, TrainConfig(), seed=args.seed,
+                            pooled_de=EvalConfig().pooled_de)  # fmt: skip
+    adapter = trained.adapter()
+    arrays: dict[str, np.ndarray] = {}
+    for driver, evs in split.test.items():
+        support, query = split_support_query(evs)
+        q = Batch.from_events(query).numpy()
+        personal = adapter.personalize(support).params
+        for row, params in (("personalised", personal), ("start", adapter.start)):
+            result = adapter.model.compiled_net(to_numpy(params)).rollout(q)
+            arrays[f"{row}/{driver}"] = np.asarray(result.spacing)
+        arrays[f"observed/{driver}"] = np.asarray(q.spacing)
+        arrays[f"mask/{driver}"] = np.asarray(closed_loop_mask(q, result.warmup))
+    meta = {"fold": args.fold, "seed": args.seed, "partition_seed": args.partition_seed,
+            "best_iteration": trained.info["meta_best_iteration"], **code_version()}  # fmt: skip
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    arrays["meta"] = np.array(json.dumps(meta))
+    np.savez_compressed(args.out, **arrays)  # type: ignore[arg-type]
+
+
+def _mse(spacing: np.ndarray, observed: np.ndarray, mask: np.ndarray) -> float:
+    """Mean over events of each event's closed-loop spacing MSE (m²)."""
+    per_event = ((spacing - observed) ** 2 * mask).sum(-1) / np.maximum(mask.sum(-1), 1)
+    return float(per_event.mean())
+
+
+def score(args: argparse.Namespace) -> None:
+    """Per fold and driver: each seed's error, the mean member's, and the seed average's."""
+    by_fold: dict[int, list[np.lib.npyio.NpzFile]] = defaultdict(list)
+    for f in args.files:
+        z = np.load(f)
+        by_fold[json.loads(str(z["meta"]))["fold"]].append(z)
+    out: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+    for fold, runs in sorted(by_fold.items()):
+        drivers = sorted(k.split("/", 1)[1] for k in runs[0].files if k.startswith("observed/"))
+        for row in ("personalised", "start"):
+            for d in drivers:
+                obs, mask = runs[0][f"observed/{d}"], runs[0][f"mask/{d}"]
+                members = [_mse(z[f"{row}/{d}"], obs, mask) for z in runs]
+                mean_traj = np.mean([z[f"{row}/{d}"] for z in runs], axis=0)
+                out[row]["first_seed"].append(members[0])
+                out[row]["mean_member"].append(float(np.mean(members)))
+                out[row]["ensemble"].append(_mse(mean_traj, obs, mask))
+                out[row]["driver"].append(f"{fold}:{d}")  # type: ignore[arg-type]
+    seeds = sorted({json.loads(str(z["meta"]))["seed"] for runs in by_fold.values() for z in runs})
+    summary = {
+        "folds": sorted(by_fold),
+        "seeds": seeds,
+        **{
+            row: {
+                k: {"mean": float(np.mean(v)), "median": float(np.median(v))}
+                for k, v in cols.items()
+                if k != "driver"
+            }
+            for row, cols in out.items()
+        },
+        "per_driver": {row: dict(cols) for row, cols in out.items()},
+    }
+    print(json.dumps(summary))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+    t = sub.add_parser("train", help="one seed of one fold")
+    t.add_argument("--events", default="data/zalazone.csv")
+    t.add_argument("--fold", type=int, default=0)
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--partition-seed", type=int, default=0)
+    t.add_argument("--out", required=True)
+    s = sub.add_parser("score", help="the seeds' files of one or more folds")
+    s.add_argument("files", nargs="+")
+    args = p.parse_args()
+    train(args) if args.command == "train" else score(args)
+
+
+if __name__ == "__main__":
+    main()
