@@ -1,6 +1,8 @@
 """What an ensemble of training seeds could buy: each seed's personalised query rollouts of
 one fold, then their spacing averaged over seeds and scored (a diagnostic, not a model: the
-average of closed-loop trajectories is no closed loop of its own).
+average of closed-loop trajectories is no closed loop of its own), and the closed-loop
+ensemble that is one: each step's acceleration the mean of the seeds' personalised networks
+(each with its own LSTM state), on torch.
 
     python -m bench.ensemble train --fold 0 --seed 1 --out runs/ensemble/f0-s1.npz
     python -m bench.ensemble score runs/ensemble/*.npz
@@ -21,7 +23,8 @@ import torch
 
 from metafollower.backend import to_numpy
 from metafollower.events import group_by_driver, read_events
-from metafollower.simulate import Batch, closed_loop_mask
+from metafollower.model import CarFollower, TorchNet
+from metafollower.simulate import Batch, closed_loop_mask, rollout
 from trainer.evaluate import EvalConfig, vehicle_folds
 from trainer.report import code_version
 from trainer.training import TrainConfig, split_support_query, train_network
@@ -36,10 +39,12 @@ def train(args: argparse.Namespace) -> None:
                             pooled_de=EvalConfig().pooled_de)  # fmt: skip
     adapter = trained.adapter()
     arrays: dict[str, np.ndarray] = {}
+    personal_params: dict[str, dict[str, torch.Tensor]] = {}
     for driver, evs in split.test.items():
         support, query = split_support_query(evs)
         q = Batch.from_events(query).numpy()
         personal = adapter.personalize(support).params
+        personal_params[driver] = {n: p.detach() for n, p in personal.items()}
         for row, params in (("personalised", personal), ("start", adapter.start)):
             result = adapter.model.compiled_net(to_numpy(params)).rollout(q)
             arrays[f"{row}/{driver}"] = np.asarray(result.spacing)
@@ -50,6 +55,42 @@ def train(args: argparse.Namespace) -> None:
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     arrays["meta"] = np.array(json.dumps(meta))
     np.savez_compressed(args.out, **arrays)  # type: ignore[arg-type]
+    torch.save({"model": adapter.model, "params": personal_params}, _networks(args.out))
+
+
+def _networks(npz: str | Path) -> Path:
+    return Path(npz).with_suffix(".pt")
+
+
+class Ensemble:
+    """Policy: the mean acceleration of several networks, each carrying its own state."""
+
+    stateful = True
+
+    def __init__(self, members: list[TorchNet]):
+        self.members = members
+        self.handover = members[0].handover  # the same recipe: one handover
+
+    def initial_carry(self, shape: tuple[int, ...]) -> list:
+        return [m.initial_carry(shape) for m in self.members]
+
+    def step(
+        self, spacing: torch.Tensor, speed: torch.Tensor, leader: torch.Tensor, carry: list
+    ) -> tuple[torch.Tensor, list, None]:
+        out = [m.step(spacing, speed, leader, c) for m, c in zip(self.members, carry, strict=True)]
+        return torch.stack([a for a, _, _ in out]).mean(0), [c for _, c, _ in out], None
+
+
+def _closed_loop(runs: list[Path], driver: str, query: Batch) -> np.ndarray:
+    """The closed-loop ensemble's spacing on one driver's query events (torch, float64)."""
+    members = []
+    for f in runs:
+        saved = torch.load(_networks(f), weights_only=False)
+        model: CarFollower = saved["model"]
+        members.append(model.torch_net(saved["params"][driver]))
+    with torch.no_grad():
+        result = rollout(Ensemble(members), query, warmup=members[0].config.history)
+    return result.spacing.numpy()
 
 
 def _mse(spacing: np.ndarray, observed: np.ndarray, mask: np.ndarray) -> float:
@@ -61,9 +102,13 @@ def _mse(spacing: np.ndarray, observed: np.ndarray, mask: np.ndarray) -> float:
 def score(args: argparse.Namespace) -> None:
     """Per fold and driver: each seed's error, the mean member's, and the seed average's."""
     by_fold: dict[int, list[np.lib.npyio.NpzFile]] = defaultdict(list)
+    paths: dict[int, list[Path]] = defaultdict(list)
     for f in args.files:
         z = np.load(f)
-        by_fold[json.loads(str(z["meta"]))["fold"]].append(z)
+        fold = json.loads(str(z["meta"]))["fold"]
+        by_fold[fold].append(z)
+        paths[fold].append(Path(f))
+    events_of = group_by_driver(read_events(args.events)) if args.closed_loop else {}
     out: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for fold, runs in sorted(by_fold.items()):
         drivers = sorted(k.split("/", 1)[1] for k in runs[0].files if k.startswith("observed/"))
@@ -75,6 +120,12 @@ def score(args: argparse.Namespace) -> None:
                 out[row]["first_seed"].append(members[0])
                 out[row]["mean_member"].append(float(np.mean(members)))
                 out[row]["ensemble"].append(_mse(mean_traj, obs, mask))
+                if row == "personalised" and args.closed_loop:
+                    _, query = split_support_query(events_of[d])
+                    q = Batch.from_events(query)
+                    out[row]["closed_loop_ensemble"].append(
+                        _mse(_closed_loop(paths[fold], d, q), obs, mask)
+                    )
                 out[row]["driver"].append(f"{fold}:{d}")  # type: ignore[arg-type]
     seeds = sorted({json.loads(str(z["meta"]))["seed"] for runs in by_fold.values() for z in runs})
     summary = {
@@ -104,6 +155,8 @@ def main() -> None:
     t.add_argument("--out", required=True)
     s = sub.add_parser("score", help="the seeds' files of one or more folds")
     s.add_argument("files", nargs="+")
+    s.add_argument("--events", default="data/zalazone.csv")
+    s.add_argument("--closed-loop", action="store_true", help="also the closed-loop ensemble")
     args = p.parse_args()
     train(args) if args.command == "train" else score(args)
 
