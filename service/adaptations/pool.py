@@ -19,6 +19,7 @@ from __future__ import annotations
 import multiprocessing
 import os
 import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
@@ -35,10 +36,19 @@ _MODELS: dict[str, ActiveModel] = {}  # in a worker: the artifact it adapts for
 _DATABASES: dict[str, Database] = {}  # in a worker: where it reads events from
 
 
-def _init_worker(threads: int, nice: int) -> None:
+def _init_worker(threads: int, nice: int, parent: int) -> None:
     configure_torch(threads)
     if nice > 0:
         os.nice(nice)  # an adaptation yields the cores to the serving process first
+    threading.Thread(target=_exit_with, args=(parent,), daemon=True).start()
+
+
+def _exit_with(parent: int, every_s: float = 0.5) -> None:
+    """End this worker once the serving process is gone. A server killed (or stopped while
+    its workers were still starting) left them running, ~600 MB each, re-parented to init."""
+    while os.getppid() == parent:
+        time.sleep(every_s)
+    os._exit(0)
 
 
 def _ready() -> bool:
@@ -102,7 +112,7 @@ class AdaptPool:
                     self.processes,
                     mp_context=multiprocessing.get_context("spawn"),  # the server has threads
                     initializer=_init_worker,
-                    initargs=(self.torch_threads, self.nice),
+                    initargs=(self.torch_threads, self.nice, os.getpid()),
                 )
             return self._pool
 
@@ -146,5 +156,6 @@ class AdaptPool:
     def shutdown(self) -> None:
         with self._lock:
             if self._pool is not None:
-                self._pool.shutdown(wait=False, cancel_futures=True)
+                # wait: workers still starting up would otherwise outlive the server
+                self._pool.shutdown(wait=True, cancel_futures=True)
                 self._pool = None
