@@ -21,22 +21,21 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from bench.fingerprint import train_fold
 from metafollower.backend import to_numpy
 from metafollower.events import group_by_driver, read_events
 from metafollower.model import CarFollower, TorchNet
 from metafollower.simulate import Batch, closed_loop_mask, rollout
-from trainer.evaluate import EvalConfig, vehicle_folds
 from trainer.report import code_version
-from trainer.training import TrainConfig, split_support_query, train_network
+from trainer.training import split_support_query
 
 
 def train(args: argparse.Namespace) -> None:
     """One seed of one fold: the personalised and the start's query spacing per driver."""
     torch.set_num_threads(1)
-    drivers = group_by_driver(read_events(args.events))
-    split = vehicle_folds(drivers, 5, seed=args.partition_seed)[args.fold]
-    trained = train_network("lstm_idm", split.train, TrainConfig(), seed=args.seed,
-                            pooled_de=EvalConfig().pooled_de)  # fmt: skip
+    split, trained = train_fold(
+        args.events, args.fold, partition_seed=args.partition_seed, seed=args.seed
+    )
     adapter = trained.adapter()
     arrays: dict[str, np.ndarray] = {}
     personal_params: dict[str, dict[str, torch.Tensor]] = {}

@@ -14,9 +14,20 @@ import json
 import torch
 
 from metafollower.events import group_by_driver, read_events
-from trainer.evaluate import EvalConfig, vehicle_folds
+from trainer.evaluate import EvalConfig, Split, vehicle_folds
 from trainer.report import code_version
-from trainer.training import TrainConfig, train_network
+from trainer.training import TrainConfig, TrainedNetwork, train_network
+
+
+def train_fold(
+    events: str, fold: int, *, partition_seed: int, seed: int
+) -> tuple[Split, TrainedNetwork]:
+    """The shipped recipe (MetaFollower) on one vehicle-held-out fold of 5."""
+    drivers = group_by_driver(read_events(events))
+    split = vehicle_folds(drivers, 5, seed=partition_seed)[fold]
+    pooled_de = EvalConfig().pooled_de
+    return split, train_network("lstm_idm", split.train, TrainConfig(), seed=seed,
+                                pooled_de=pooled_de)  # fmt: skip
 
 
 def main() -> None:
@@ -27,10 +38,7 @@ def main() -> None:
     args = p.parse_args()
     version = code_version()
     torch.set_num_threads(1)
-    drivers = group_by_driver(read_events(args.events))
-    split = vehicle_folds(drivers, 5, seed=args.seed)[args.fold]
-    trained = train_network("lstm_idm", split.train, TrainConfig(), seed=args.seed,
-                            pooled_de=EvalConfig().pooled_de)  # fmt: skip
+    _, trained = train_fold(args.events, args.fold, partition_seed=args.seed, seed=args.seed)
     digest = hashlib.sha256()
     for name, p_ in sorted(trained.adapter().model.named_parameters()):
         digest.update(name.encode() + p_.detach().numpy().tobytes())
