@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from bench.fingerprint import train_fold
+from metafollower.adapt import Params
 from metafollower.backend import to_numpy
 from metafollower.events import group_by_driver, read_events
 from metafollower.model import CarFollower, TorchNet
@@ -80,15 +81,19 @@ class Ensemble:
         return torch.stack([a for a, _, _ in out]).mean(0), [c for _, c, _ in out], None
 
 
-def _closed_loop(runs: list[Path], driver: str, query: Batch) -> np.ndarray:
-    """The closed-loop ensemble's spacing on one driver's query events (torch, float64)."""
-    members = []
-    for f in runs:
-        saved = torch.load(_networks(f), weights_only=False)
-        model: CarFollower = saved["model"]
-        members.append(model.torch_net(saved["params"][driver]))
+def _members(runs: list[Path]) -> list[tuple[CarFollower, dict[str, Params]]]:
+    """Each seed's network and its personalised weights per driver (read once per fold)."""
+    saved = [torch.load(_networks(f), weights_only=False) for f in runs]
+    return [(x["model"], x["params"]) for x in saved]
+
+
+def _closed_loop(
+    members: list[tuple[CarFollower, dict[str, Params]]], driver: str, query: Batch
+) -> np.ndarray:
+    """The closed-loop ensemble's spacing on one driver's query events (torch, float32)."""
+    nets = [model.torch_net(params[driver]) for model, params in members]
     with torch.no_grad():
-        result = rollout(Ensemble(members), query, warmup=members[0].config.history)
+        result = rollout(Ensemble(nets), query, warmup=nets[0].config.history)
     return result.spacing.numpy()
 
 
@@ -110,6 +115,7 @@ def score(args: argparse.Namespace) -> None:
     events_of = group_by_driver(read_events(args.events)) if args.closed_loop else {}
     out: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
     for fold, runs in sorted(by_fold.items()):
+        members_of_fold = _members(paths[fold]) if args.closed_loop else []
         drivers = sorted(k.split("/", 1)[1] for k in runs[0].files if k.startswith("observed/"))
         for row in ("personalised", "start"):
             for d in drivers:
@@ -123,7 +129,7 @@ def score(args: argparse.Namespace) -> None:
                     _, query = split_support_query(events_of[d])
                     q = Batch.from_events(query)
                     out[row]["closed_loop_ensemble"].append(
-                        _mse(_closed_loop(paths[fold], d, q), obs, mask)
+                        _mse(_closed_loop(members_of_fold, d, q), obs, mask)
                     )
                 out[row]["driver"].append(f"{fold}:{d}")  # type: ignore[arg-type]
     seeds = sorted({json.loads(str(z["meta"]))["seed"] for runs in by_fold.values() for z in runs})

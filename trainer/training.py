@@ -565,11 +565,14 @@ class _Selection:
             return
         score = personalized_validation(self.model, self.validation, c, self.rates, self.share)
         self.history["validation"].append((it, score))
-        snapshot = _snapshot(self.model, self.rates)
-        if it > 0 and c.checkpoint_average != "off":
-            self.checkpoints.append(snapshot)
-        if self.best is None or score < self.best[0]:
-            self.best = (score, it, snapshot)
+        better = self.best is None or score < self.best[0]
+        averaged = it > 0 and c.checkpoint_average != "off"
+        if better or averaged:
+            snapshot = _snapshot(self.model, self.rates)
+            if averaged:
+                self.checkpoints.append(snapshot)
+            if better:
+                self.best = (score, it, snapshot)
 
     def keep_best(self) -> None:
         if self.best is None:
