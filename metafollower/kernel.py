@@ -70,6 +70,7 @@ class Net(NamedTuple):
     accel_limit: float  # "lstm" output bound
     relative_gain: bool  # P = 6: IDM + the relative-speed term of parameter 5 (k_dv)
     handover: float  # s: the closed loop's start relaxes from the observed acceleration (0: off)
+    lag: float  # s: the applied acceleration follows the law's through a first-order lag (0: off)
 
 
 class Limits(NamedTuple):
@@ -377,6 +378,22 @@ def _handover(v_before, v_last, dt, tau, a_first):
 
 
 @_inline
+def _lag_gain(dt, lag):
+    """The share of the gap between the commanded and the applied acceleration that one step
+    closes (exact for a first-order lag); 1 when off."""
+    return 1.0 - math.exp(-dt / lag) if lag > 0.0 else 1.0
+
+
+@_inline
+def _lag_start(speeds, warmup, dt):
+    """(state, set) of the lag at the closed loop's start: the warm-up's last speed change;
+    unset after a one-sample warm-up (the first step then applies the law's acceleration)."""
+    if warmup < 2:
+        return 0.0, False
+    return (speeds[warmup - 1] - speeds[warmup - 2]) / dt, True
+
+
+@_inline
 def _ballistic(s, v, a, leader_now, leader_next, lim):
     """The next (spacing, speed): limits on a, and a follower braking to standstill stops
     within the step (as `backend.ballistic_step`)."""
@@ -457,6 +474,8 @@ def _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a,
     v = obs_v[i, warmup - 1]
     hit[i] = -1
     residual, fade = 0.0, 0.0
+    gain = _lag_gain(lim.dt, net.lag)
+    applied, lagging = _lag_start(obs_v[i], warmup, lim.dt)
     for t in range(warmup - 1, T):
         a = _net_step(net, s, v, obs_vl[i, t], state, out_p[i, t])
         if t == warmup - 1 and warmup >= 2:
@@ -464,6 +483,9 @@ def _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a,
             residual, fade = _handover(v_before, v_last, lim.dt, net.handover, a)
         a += residual
         residual *= fade
+        if net.lag > 0.0:
+            a = applied + gain * (a - applied) if lagging else a
+            applied, lagging = a, True
         a = min(max(a, lim.a_min), lim.a_max)
         out_a[i, t] = a
         if hit[i] < 0 and s < 0.0 and mask[i, t]:
@@ -528,6 +550,8 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
     scale, shift = net.scale, net.shift
     kind, delta, limit, gain = net.kind, net.delta, net.accel_limit, net.relative_gain
     tau = net.handover
+    lag = net.lag
+    gain = _lag_gain(lim.dt, lag)
     XH = np.zeros((T + 1, 3 + H), np.float32)  # the cell's input [x, h_prev]; h_t = XH[t + 1, 3:]
     C = np.zeros((T + 1, H), np.float32)  # C[t] = c before step t (C[0], h_0 stay 0)
     G = np.empty((T, 4 * H), np.float32)  # gate activations i, f, o, g
@@ -545,6 +569,7 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
         s = obs_s[e, 0]
         v = obs_v[e, 0]
         residual, fade = 0.0, 0.0  # the handover's: a constant offset, no gradient
+        applied, lagging = _lag_start(obs_v[e], warmup, lim.dt)
         for t in range(T):  # forward, as `_event`
             if t < warmup:
                 s = obs_s[e, t]
@@ -566,6 +591,9 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
             if t >= warmup - 1:
                 a += residual
                 residual *= fade
+                if lag > 0.0:
+                    a = applied + gain * (a - applied) if lagging else a
+                    applied, lagging = a, True
             if warmup - 1 <= t < T - 1:
                 s, v = _ballistic(s, v, a, obs_vl[e, t], obs_vl[e, t + 1], lim)
         hit = T
@@ -592,12 +620,18 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
         gc[:] = 0.0
         gs_next = 0.0
         gv_next = 0.0
+        g_later = 0.0  # the lag: ∂L/∂(applied acceleration) through the steps after t
         for t in range(T - 1, -1, -1):  # backward: the forward's calls in reverse
             ga = 0.0
             gs = 0.0
             gv = 0.0
             if warmup - 1 <= t < T - 1:  # step t moved the state to t + 1
                 gs, gv, ga = _ballistic_backward(gs_next, gv_next, lim.dt)
+            if lag > 0.0 and t >= warmup - 1:
+                g_applied = ga + g_later
+                held = t > warmup - 1 or warmup >= 2  # step t followed through the lag
+                ga = gain * g_applied if held else g_applied
+                g_later = (1.0 - gain) * g_applied if held else 0.0
             if t >= warmup and t < hit and mask[e, t]:
                 gs += d_mse * 2.0 * (S[t] - obs_s[e, t]) / n
             if kind == KIND_LSTM:
@@ -692,6 +726,7 @@ def warm_up() -> None:
         4.0,
         5.0,
         True,
+        1.0,
         1.0,
     )
     for batch in (1, PARALLEL_MIN_BATCH):

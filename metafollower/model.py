@@ -74,6 +74,11 @@ class ModelConfig:
     # first steps were the largest acceleration errors of the rollout (reports/ablation.md,
     # round 5). It decays to nothing, so the equilibrium stays the law's.
     handover: float = 0.0
+    # Lag (s; 0: off): the applied acceleration follows the law's through a first-order lag
+    # with this time constant, from the follower's observed acceleration at the warm-up's end.
+    # A car responds to its leader with a delay (powertrain, a driver's reaction) that a law
+    # of the current state cannot express; at rest the lag is spent, so the gap is the law's.
+    lag: float = 0.0
 
     @property
     def param_names(self) -> tuple[str, ...]:
@@ -182,7 +187,8 @@ class TorchNet:
         self.bound_lo, self.bound_span = buffer("bound_lo"), buffer("bound_span")  # [P]
         self.head_mask = buffer("head_mask")  # [P]
         self.relative_gain = self.config.kind == "lstm_idm" and "k_dv" in self.config.bounds
-        self.handover = self.config.handover  # read by `simulate.rollout`
+        self.handover = self.config.handover  # read by `simulate.rollout`, as `lag`
+        self.lag = self.config.lag
 
     def initial_carry(self, shape: tuple[int, ...]) -> tuple[torch.Tensor, torch.Tensor]:
         zeros = self.w_gates.new_zeros(*shape, self.config.hidden)
@@ -253,6 +259,7 @@ class CompiledNet:
             kernel.KIND_LSTM_IDM if cfg.kind == "lstm_idm" else kernel.KIND_LSTM,
             float(cfg.delta), float(cfg.accel_limit),
             bool(cfg.kind == "lstm_idm" and "k_dv" in cfg.bounds), float(cfg.handover),
+            float(cfg.lag),
         )  # fmt: skip
 
     def kernel_net(self) -> kernel.Net:

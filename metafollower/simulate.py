@@ -140,6 +140,8 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
     spacing is 0 and its speed frozen, so the remaining steps still count as error. A policy
     with a `handover` time constant τ > 0 (s) starts from the observed acceleration (the
     warm-up's last speed change): the offset to its own at the first step fades by exp(−t/τ).
+    One with a `lag` > 0 (s) applies its acceleration through a first-order lag of that time
+    constant, from the same observed acceleration.
     On torch; `kernel` is the same loop compiled for serving.
     """
     T = batch.steps
@@ -164,6 +166,9 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
     shape: tuple[int, ...] = tuple(s.shape)
     tau = float(getattr(policy, "handover", 0.0))
     residual: Array | float = 0.0
+    lag = float(getattr(policy, "lag", 0.0))
+    gain = 1.0 - math.exp(-dt / lag) if lag > 0 else 1.0
+    applied = (obs_v[..., warmup - 1] - obs_v[..., warmup - 2]) / dt if warmup >= 2 else None
     for t in range(warmup - 1, T):
         a, carry, p = policy.step(s, v, obs_vl[..., t], carry)
         if t == warmup - 1:  # parameters may add batch dims (e.g. a calibration population)
@@ -173,6 +178,9 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
                 observed = (obs_v[..., warmup - 1] - obs_v[..., warmup - 2]) / dt
                 residual = (observed - a).detach()
         a = a + residual * math.exp(-(t - warmup + 1) * dt / tau) if tau > 0 else a
+        if lag > 0:  # the applied acceleration follows through a first-order lag
+            a = a if applied is None else applied + gain * (a - applied)
+            applied = a
         accel_out.append(a.clamp(-MAX_DECEL, MAX_ACCEL))  # what the follower does
         if p is not None:
             params_out.append(p)

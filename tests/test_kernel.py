@@ -34,11 +34,15 @@ def _both(model: CarFollower, batch: Batch):
 
 
 @pytest.mark.parametrize(
-    ("kind", "handover"), [("lstm_idm", 0.0), ("lstm_idm", 2.0), ("lstm", 0.0)]
+    ("kind", "handover", "lag"),
+    [("lstm_idm", 0.0, 0.0), ("lstm_idm", 2.0, 0.0), ("lstm_idm", 1.0, 1.5), ("lstm", 0.0, 0.0)],
 )
-def test_compiled_rollout_matches_torch(kind: str, handover: float, synthetic_events) -> None:
+def test_compiled_rollout_matches_torch(
+    kind: str, handover: float, lag: float, synthetic_events
+) -> None:
     torch.manual_seed(1)
-    model = CarFollower(ModelConfig(kind=kind, hidden=8, handover=handover))  # type: ignore[arg-type]
+    config = ModelConfig(kind=kind, hidden=8, handover=handover, lag=lag)  # type: ignore[arg-type]
+    model = CarFollower(config)
     ref, out = _both(model, Batch.from_events(synthetic_events[:6]))
     np.testing.assert_allclose(out.spacing, ref.spacing.numpy(), atol=SPACING_ATOL_M)
     np.testing.assert_allclose(out.follower_speed, ref.follower_speed.numpy(), atol=1e-4)
@@ -140,18 +144,20 @@ def test_rollout_starts_from_the_given_state(small_model: CarFollower) -> None:
 
 
 @pytest.mark.parametrize(
-    ("kind", "loss", "handover"),
+    ("kind", "loss", "handover", "lag"),
     [
-        ("lstm_idm", "spacing_mse", 0.0),
-        ("lstm_idm", "spacing_mse", 1.0),
-        ("lstm", "spacing_rmse", 0.0),
+        ("lstm_idm", "spacing_mse", 0.0, 0.0),
+        ("lstm_idm", "spacing_mse", 1.0, 0.0),
+        ("lstm_idm", "spacing_mse", 0.0, 1.5),
+        ("lstm", "spacing_rmse", 0.0, 0.0),
     ],
 )
 def test_compiled_gradient_matches_autograd(
-    kind: str, loss: str, handover: float, synthetic_events
+    kind: str, loss: str, handover: float, lag: float, synthetic_events
 ) -> None:
     torch.manual_seed(2)
-    model = CarFollower(ModelConfig(kind=kind, hidden=8, handover=handover))  # type: ignore[arg-type]
+    config = ModelConfig(kind=kind, hidden=8, handover=handover, lag=lag)  # type: ignore[arg-type]
+    model = CarFollower(config)
     ev = synthetic_events[0]
     stop = np.r_[ev.leader_speed[:12], np.zeros(len(ev) - 12)]
     crash = type(ev)(**{**ev.__dict__, "leader_speed": stop, "spacing": np.full(len(ev), 2.0)})

@@ -44,6 +44,7 @@ class TrainConfig:
     # MetaFollower's handover (s, 0: off; see ModelConfig.handover); the plain LSTM has none:
     # its free output can continue the observed acceleration by itself. 1 s: ablation round 5
     handover: float = 1.0
+    lag: float = 0.0  # MetaFollower's acceleration lag (s, 0: off; see ModelConfig.lag)
     pretrain_iters: int = 400
     pretrain_batch: int = 128
     pretrain_lr: float = 3e-3
@@ -159,6 +160,7 @@ def build_model(
         feature_std=std,
         bounds={k: (float(lo), float(hi)) for k, (lo, hi) in config.head_bounds.items()},
         handover=config.handover if kind == "lstm_idm" else 0.0,
+        lag=config.lag if kind == "lstm_idm" else 0.0,
     )
     torch.manual_seed(seed)
     return CarFollower(cfg, init_idm=init_idm)
