@@ -12,12 +12,12 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 WORKDIR /app
 # CPU wheel index: the default PyPI torch wheel is a multi-GB CUDA build.
 RUN pip install --index-url https://download.pytorch.org/whl/cpu "torch==2.13.0"
-COPY pyproject.toml README.md alembic.ini ./
+COPY pyproject.toml README.md alembic.ini constraints.txt ./
 COPY metafollower ./metafollower
 COPY trainer ./trainer
 COPY service ./service
 COPY migrations ./migrations
-RUN pip install -e ".[postgres,redis]" \
+RUN pip install -c constraints.txt -e ".[postgres,redis]" \
     && python -c "from metafollower.kernel import warm_up; warm_up()"
 
 RUN useradd --system --uid 10001 --home-dir /app metafollower \
