@@ -31,13 +31,14 @@ from metafollower.model import CarFollower, ModelConfig
 
 INNER_LR_PREFIX = "inner_lr."  # Meta-SGD rates share the weights file
 FORMAT = "metafollower-artifact"
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
 WEIGHTS_FILE = "weights.safetensors"
 MANIFEST_FILE = "manifest.json"
 UPGRADE_COMMAND = "python -m trainer upgrade-artifact"
 V1_EVENT_WINDOW = 150  # what code reading format 1 cut events and histories to
 V2_GUARD_TOLERANCE = 0.0  # the guard of code reading formats 1 and 2: refuse any rise
 V3_HANDOVER = 0.0  # code reading formats 1 to 3 started every closed loop at the law's own
+V4_LAG = 0.0  # code reading formats 1 to 4 applied the law's acceleration at once
 
 
 class ArtifactError(RuntimeError):
@@ -355,4 +356,13 @@ def _from_v3(raw: dict[str, Any], source: Path) -> dict[str, Any]:
     return {**raw, "format_version": 4, "model": {**model, "handover": V3_HANDOVER}}
 
 
-_UPGRADES = {1: _from_v1, 2: _from_v2, 3: _from_v3}  # format N → N + 1
+def _from_v4(raw: dict[str, Any], source: Path) -> dict[str, Any]:
+    """Format 4 → 5: the network config gains the acceleration lag; 0 is the closed loop code
+    reading format 4 ran (the law's acceleration applied at once)."""
+    model = raw.get("model")
+    if not isinstance(model, dict):
+        raise ArtifactError(f"{source}: format 4 manifest without key 'model'")
+    return {**raw, "format_version": 5, "model": {**model, "lag": V4_LAG}}
+
+
+_UPGRADES = {1: _from_v1, 2: _from_v2, 3: _from_v3, 4: _from_v4}  # format N → N + 1

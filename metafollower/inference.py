@@ -7,6 +7,7 @@ compiled loop of `kernel` (NumPy weights): the same numbers as torch's.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -89,10 +90,26 @@ def predict(
             dt,
         )
         seen = model.compiled_net(weights.arrays).observe(batch)
-        accel[idx] = np.asarray(seen.accel[:, -1], dtype=np.float64)
+        accel[idx] = _through_lag(seen.accel[:, -1], chosen, model.config, dt)
         if idm is not None and seen.params is not None:
             idm[idx] = np.asarray(seen.params[:, -1], dtype=np.float64)
     return accel, idm
+
+
+def _through_lag(
+    law: np.ndarray, histories: Sequence[History], config: ModelConfig, dt: float
+) -> np.ndarray:
+    """The acceleration the car applies next: with a lag (`ModelConfig.lag`), from its last
+    observed speed change towards the law's, as the closed loop's first step does."""
+    out = np.asarray(law, dtype=np.float64)
+    if config.lag <= 0:
+        return out
+    gain = 1.0 - math.exp(-dt / config.lag)
+    for i, h in enumerate(histories):
+        if len(h) >= 2:
+            last = (float(h.follower_speed[-1]) - float(h.follower_speed[-2])) / dt
+            out[i] = last + gain * (out[i] - last)
+    return out
 
 
 def rollout(

@@ -129,6 +129,25 @@ def test_predict_does_not_depend_on_the_other_histories(
     assert together[0] == pytest.approx(float(a_ref[0, -1]), abs=ACCEL_ATOL)
 
 
+def test_predict_with_a_lag_is_the_closed_loops_first_step(synthetic_events) -> None:
+    """With a lag, the predicted acceleration is the one the rollout applies first: from the
+    history's last speed change towards the law's, not the law's own."""
+    torch.manual_seed(4)
+    lagged = CarFollower(ModelConfig(hidden=8, lag=1.5))
+    plain = CarFollower(ModelConfig(hidden=8))
+    plain.load_state_dict(lagged.state_dict())
+    weights = Weights.of(_weights(lagged))
+    ev = synthetic_events[1]
+    history = History(ev.spacing[:10], ev.follower_speed[:10], ev.leader_speed[:10])
+    got = predict(lagged, weights, [history], dt=ev.dt)[0][0]
+    law = predict(plain, weights, [history], dt=ev.dt)[0][0]
+    last = (ev.follower_speed[9] - ev.follower_speed[8]) / ev.dt
+    assert got == pytest.approx(last + (1 - np.exp(-ev.dt / 1.5)) * (law - last), abs=1e-5)
+    first = lagged.compiled_net(weights.arrays).rollout(Batch.from_events([ev]).numpy())
+    assert got == pytest.approx(float(first.follower_accel[0, 9]), abs=ACCEL_ATOL)
+    assert abs(got - law) > 1e-3  # the lag made a difference here
+
+
 def test_rollout_starts_from_the_given_state(small_model: CarFollower) -> None:
     weights = Weights.of(_weights(small_model))
     result, start = rollout(
