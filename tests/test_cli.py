@@ -160,6 +160,14 @@ def test_synthetic_drivers_join_meta_training_only(tmp_path, synthetic_csv) -> N
     assert load_artifact(out).manifest.data.drivers == 6  # the data summary: the real drivers
 
 
+def test_lag_option_reaches_the_served_network(tmp_path, synthetic_csv) -> None:
+    out = tmp_path / "artifact"
+    args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
+    assert main([*args, "--lag", "0.5"]) == 0
+    art = load_artifact(out)
+    assert art.config.lag == 0.5 and art.model.compiled_net(art.model.state_dict()).net.lag == 0.5
+
+
 def test_subset_keeps_the_matching_drivers_or_the_others(tmp_path, synthetic_csv) -> None:
     from metafollower.events import group_by_driver, read_events
 

@@ -60,6 +60,11 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--scratch-iters", type=int, help="Adam steps of the no-pre-train LSTM")
     g.add_argument("--finetune-steps", type=int, help="Adam steps of the fine-tune baselines")
     g.add_argument(
+        "--lag",
+        type=float,
+        help="MetaFollower's acceleration lag, s (first order; 0: the law's at once)",
+    )
+    g.add_argument(
         "--synthetic-drivers",
         type=int,
         help="synthetic IDM drivers (T 0.8–2.5 s) added to the meta-train drivers (0)",
@@ -95,6 +100,7 @@ def _train_config(args: argparse.Namespace, base):
         "scratch_iters": args.scratch_iters,
         "finetune_steps": args.finetune_steps,
         "synthetic_drivers": args.synthetic_drivers,
+        "lag": args.lag,
     }
     config = replace(base, adapt=adapt, **{k: v for k, v in over.items() if v is not None})
     assert isinstance(adapt, AdaptConfig)
