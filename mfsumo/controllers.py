@@ -59,9 +59,13 @@ class StatefulController:
         self.param_names = list(model.config.bounds) if model.config.kind == "lstm_idm" else []
         self._state: dict[str, tuple[torch.Tensor, ...]] = {}
         self._stacked: tuple[tuple[str, ...], Any] | None = None
+        lag = model.config.lag  # the model's acceleration lag: a vehicle's previous one held
+        self._lag_gain = 1.0 - float(np.exp(-model.config.dt / lag)) if lag > 0 else 1.0
+        self._applied: dict[str, float] = {}
 
     def forget(self, vehicle: str) -> None:
         self._state.pop(vehicle, None)
+        self._applied.pop(vehicle, None)
 
     def _bound(self, drivers: tuple[str, ...]) -> Any:
         if self._stacked is None or self._stacked[0] != drivers:
@@ -104,7 +108,20 @@ class StatefulController:
         for i, veh in enumerate(vehicles):
             self._state[veh] = tuple(part[i] for part in carry)
         params = None if p is None else p[:, 0].numpy().astype(np.float64)
-        return Decision(a[:, 0].numpy().astype(np.float64), params)
+        return Decision(self._through_lag(vehicles, a[:, 0].numpy().astype(np.float64)), params)
+
+    def _through_lag(self, vehicles: Sequence[str], law: np.ndarray) -> np.ndarray:
+        """With a lag, each vehicle's acceleration moves from its previous one towards the
+        law's (a vehicle's first step: the law's, as a closed loop after a 1-sample warm-up)."""
+        if self._lag_gain >= 1.0:
+            return law
+        out = law.copy()
+        for i, veh in enumerate(vehicles):
+            prev = self._applied.get(veh)
+            if prev is not None:
+                out[i] = prev + self._lag_gain * (law[i] - prev)
+            self._applied[veh] = float(out[i])
+        return out
 
 
 class _Histories:

@@ -136,6 +136,29 @@ def test_a_handover_starts_at_the_observed_acceleration_and_keeps_the_gap(
         assert both[0] == pytest.approx(both[1], abs=0.01)
 
 
+def test_a_lag_starts_at_the_observed_acceleration_and_keeps_the_gap(
+    small_model: CarFollower, synthetic_events
+) -> None:
+    lagged = CarFollower(replace(small_model.config, lag=0.5))
+    lagged.load_state_dict(small_model.state_dict())
+    weights = to_numpy(_weights(small_model))
+    batch = Batch.from_events(synthetic_events[:6]).numpy()
+    L = small_model.config.history
+    observed = (batch.follower_speed[:, L - 1] - batch.follower_speed[:, L - 2]) / batch.dt
+    plain = small_model.compiled_net(weights).rollout(batch).follower_accel[:, L - 1]
+    first = lagged.compiled_net(weights).rollout(batch).follower_accel[:, L - 1]
+    gain = 1.0 - np.exp(-batch.dt / 0.5)  # one step of the lag from the observed acceleration
+    np.testing.assert_allclose(first, observed + gain * (plain - observed), atol=1e-4)
+    for speed in (10.0, 20.0):  # at rest the lag is spent: the settled gap is the law's
+        gap = equilibrium_gap_of(small_model, _weights(small_model), speed)
+        both = [
+            settle(m, Weights.of(_weights(small_model)), speed=speed, start_gap=0.5 * gap)
+            for m in (small_model, lagged)
+        ]
+        assert both[0].gap == pytest.approx(both[1].gap, abs=0.05)
+        assert both[1].drift < 0.2
+
+
 @pytest.mark.parametrize("speed", [10.0, 20.0, 30.0])
 def test_bundled_artifact_stops_behind_an_emergency_stop_after_any_handover(speed: float) -> None:
     """The leader brakes at 6 m/s² to a standstill right after the warm-up, with the follower at
