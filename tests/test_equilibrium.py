@@ -113,50 +113,47 @@ def test_settling_term_firms_a_soft_pull_without_moving_the_gap(small_model: Car
     assert settling_grads(small_model, params, rng, weight=0.0) == {}
 
 
+def _first_steps(model: CarFollower, events, **change: float):
+    """(observed, the model's own, the changed model's) first closed-loop accelerations [6] of
+    a copy of `model` with `change` to its config, and that copy."""
+    changed = CarFollower(replace(model.config, **change))
+    changed.load_state_dict(model.state_dict())
+    weights = to_numpy(_weights(model))
+    batch = Batch.from_events(events[:6]).numpy()
+    L = model.config.history
+    observed = (batch.follower_speed[:, L - 1] - batch.follower_speed[:, L - 2]) / batch.dt
+    own, first = (m.compiled_net(weights).rollout(batch).follower_accel[:, L - 1]
+                  for m in (model, changed))  # fmt: skip
+    return observed, own, first, changed
+
+
+def _settled_gaps(model: CarFollower, changed: CarFollower, speed: float):
+    gap = equilibrium_gap_of(model, _weights(model), speed)
+    weights = Weights.of(_weights(model))
+    return [settle(m, weights, speed=speed, start_gap=0.5 * gap) for m in (model, changed)]
+
+
 def test_a_handover_starts_at_the_observed_acceleration_and_keeps_the_gap(
     small_model: CarFollower, synthetic_events
 ) -> None:
-    handed = CarFollower(replace(small_model.config, handover=1.0))
-    handed.load_state_dict(small_model.state_dict())
-    weights = to_numpy(_weights(small_model))
-    batch = Batch.from_events(synthetic_events[:6]).numpy()
-    L = small_model.config.history
-    observed = (batch.follower_speed[:, L - 1] - batch.follower_speed[:, L - 2]) / batch.dt
-    plain = small_model.compiled_net(weights).rollout(batch)
-    out = handed.compiled_net(weights).rollout(batch)
-    first = out.follower_accel[:, L - 1]
+    observed, own, first, handed = _first_steps(small_model, synthetic_events, handover=1.0)
     np.testing.assert_allclose(first, np.clip(observed, -MAX_DECEL, MAX_ACCEL), atol=1e-4)
-    assert np.abs(plain.follower_accel[:, L - 1] - first).max() > 0.05  # it did start elsewhere
+    assert np.abs(own - first).max() > 0.05  # it did start elsewhere
     for speed in (10.0, 20.0):  # it fades: the settled gap is the law's
-        gap = equilibrium_gap_of(small_model, _weights(small_model), speed)
-        both = [
-            settle(m, Weights.of(_weights(small_model)), speed=speed, start_gap=0.5 * gap).gap
-            for m in (small_model, handed)
-        ]
-        assert both[0] == pytest.approx(both[1], abs=0.01)
+        plain, with_handover = _settled_gaps(small_model, handed, speed)
+        assert plain.gap == pytest.approx(with_handover.gap, abs=0.01)
 
 
 def test_a_lag_starts_at_the_observed_acceleration_and_keeps_the_gap(
     small_model: CarFollower, synthetic_events
 ) -> None:
-    lagged = CarFollower(replace(small_model.config, lag=0.5))
-    lagged.load_state_dict(small_model.state_dict())
-    weights = to_numpy(_weights(small_model))
-    batch = Batch.from_events(synthetic_events[:6]).numpy()
-    L = small_model.config.history
-    observed = (batch.follower_speed[:, L - 1] - batch.follower_speed[:, L - 2]) / batch.dt
-    plain = small_model.compiled_net(weights).rollout(batch).follower_accel[:, L - 1]
-    first = lagged.compiled_net(weights).rollout(batch).follower_accel[:, L - 1]
-    gain = 1.0 - np.exp(-batch.dt / 0.5)  # one step of the lag from the observed acceleration
-    np.testing.assert_allclose(first, observed + gain * (plain - observed), atol=1e-4)
+    observed, own, first, lagged = _first_steps(small_model, synthetic_events, lag=0.5)
+    gain = 1.0 - np.exp(-0.1 / 0.5)  # one step of the lag from the observed acceleration
+    np.testing.assert_allclose(first, observed + gain * (own - observed), atol=1e-4)
     for speed in (10.0, 20.0):  # at rest the lag is spent: the settled gap is the law's
-        gap = equilibrium_gap_of(small_model, _weights(small_model), speed)
-        both = [
-            settle(m, Weights.of(_weights(small_model)), speed=speed, start_gap=0.5 * gap)
-            for m in (small_model, lagged)
-        ]
-        assert both[0].gap == pytest.approx(both[1].gap, abs=0.05)
-        assert both[1].drift < 0.2
+        plain, with_lag = _settled_gaps(small_model, lagged, speed)
+        assert plain.gap == pytest.approx(with_lag.gap, abs=0.05)
+        assert with_lag.drift < 0.2
 
 
 @pytest.mark.parametrize("speed", [10.0, 20.0, 30.0])
