@@ -474,7 +474,7 @@ def _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a,
     v = obs_v[i, warmup - 1]
     hit[i] = -1
     residual, fade = 0.0, 0.0
-    gain = _lag_gain(lim.dt, net.lag)
+    lag_gain = _lag_gain(lim.dt, net.lag)
     applied, lagging = _lag_start(obs_v[i], warmup, lim.dt)
     for t in range(warmup - 1, T):
         a = _net_step(net, s, v, obs_vl[i, t], state, out_p[i, t])
@@ -484,7 +484,7 @@ def _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a,
         a += residual
         residual *= fade
         if net.lag > 0.0:
-            a = applied + gain * (a - applied) if lagging else a
+            a = applied + lag_gain * (a - applied) if lagging else a
             applied, lagging = a, True
         a = min(max(a, lim.a_min), lim.a_max)
         out_a[i, t] = a
@@ -551,7 +551,7 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
     kind, delta, limit, gain = net.kind, net.delta, net.accel_limit, net.relative_gain
     tau = net.handover
     lag = net.lag
-    gain = _lag_gain(lim.dt, lag)
+    lag_gain = _lag_gain(lim.dt, lag)  # not `gain`: that name holds the relative-speed flag
     XH = np.zeros((T + 1, 3 + H), np.float32)  # the cell's input [x, h_prev]; h_t = XH[t + 1, 3:]
     C = np.zeros((T + 1, H), np.float32)  # C[t] = c before step t (C[0], h_0 stay 0)
     G = np.empty((T, 4 * H), np.float32)  # gate activations i, f, o, g
@@ -592,7 +592,7 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
                 a += residual
                 residual *= fade
                 if lag > 0.0:
-                    a = applied + gain * (a - applied) if lagging else a
+                    a = applied + lag_gain * (a - applied) if lagging else a
                     applied, lagging = a, True
             if warmup - 1 <= t < T - 1:
                 s, v = _ballistic(s, v, a, obs_vl[e, t], obs_vl[e, t + 1], lim)
@@ -630,8 +630,8 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
             if lag > 0.0 and t >= warmup - 1:
                 g_applied = ga + g_later
                 held = t > warmup - 1 or warmup >= 2  # step t followed through the lag
-                ga = gain * g_applied if held else g_applied
-                g_later = (1.0 - gain) * g_applied if held else 0.0
+                ga = lag_gain * g_applied if held else g_applied
+                g_later = (1.0 - lag_gain) * g_applied if held else 0.0
             if t >= warmup and t < hit and mask[e, t]:
                 gs += d_mse * 2.0 * (S[t] - obs_s[e, t]) / n
             if kind == KIND_LSTM:
