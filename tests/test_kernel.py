@@ -10,6 +10,7 @@ import torch
 from metafollower import kernel
 from metafollower.adapt import AdaptConfig, adapt, compiled_loss_and_grads, support_loss
 from metafollower.backend import to_numpy
+from metafollower.idm import HEAD_BOUNDS
 from metafollower.inference import History, Weights, predict, rollout
 from metafollower.model import CarFollower, ModelConfig
 from metafollower.simulate import Batch
@@ -19,6 +20,12 @@ SPACING_ATOL_M = 1e-3
 ACCEL_ATOL = 1e-4
 LOSS_RTOL = 1e-5
 GRAD_RTOL = 1e-4  # of the largest gradient entry of each tensor
+IDM_HEAD = {n: b for n, b in HEAD_BOUNDS.items() if n != "k_dv"}  # P = 5: no relative-speed gain
+
+
+def _config(kind: str, handover: float, lag: float, head: str) -> ModelConfig:
+    bounds = dict(IDM_HEAD if head == "idm" else HEAD_BOUNDS)
+    return ModelConfig(kind=kind, hidden=8, handover=handover, lag=lag, bounds=bounds)  # type: ignore[arg-type]
 
 
 def _weights(model: CarFollower) -> dict[str, torch.Tensor]:
@@ -34,15 +41,20 @@ def _both(model: CarFollower, batch: Batch):
 
 
 @pytest.mark.parametrize(
-    ("kind", "handover", "lag"),
-    [("lstm_idm", 0.0, 0.0), ("lstm_idm", 2.0, 0.0), ("lstm_idm", 1.0, 1.5), ("lstm", 0.0, 0.0)],
+    ("kind", "handover", "lag", "head"),
+    [
+        ("lstm_idm", 0.0, 0.0, "idm+k_dv"),
+        ("lstm_idm", 2.0, 0.0, "idm+k_dv"),
+        ("lstm_idm", 1.0, 1.5, "idm+k_dv"),
+        ("lstm_idm", 1.0, 1.5, "idm"),
+        ("lstm", 0.0, 0.0, "idm+k_dv"),
+    ],
 )
 def test_compiled_rollout_matches_torch(
-    kind: str, handover: float, lag: float, synthetic_events
+    kind: str, handover: float, lag: float, head: str, synthetic_events
 ) -> None:
     torch.manual_seed(1)
-    config = ModelConfig(kind=kind, hidden=8, handover=handover, lag=lag)  # type: ignore[arg-type]
-    model = CarFollower(config)
+    model = CarFollower(_config(kind, handover, lag, head))
     ref, out = _both(model, Batch.from_events(synthetic_events[:6]))
     np.testing.assert_allclose(out.spacing, ref.spacing.numpy(), atol=SPACING_ATOL_M)
     np.testing.assert_allclose(out.follower_speed, ref.follower_speed.numpy(), atol=1e-4)
@@ -163,20 +175,20 @@ def test_rollout_starts_from_the_given_state(small_model: CarFollower) -> None:
 
 
 @pytest.mark.parametrize(
-    ("kind", "loss", "handover", "lag"),
+    ("kind", "loss", "handover", "lag", "head"),
     [
-        ("lstm_idm", "spacing_mse", 0.0, 0.0),
-        ("lstm_idm", "spacing_mse", 1.0, 0.0),
-        ("lstm_idm", "spacing_mse", 0.0, 1.5),
-        ("lstm", "spacing_rmse", 0.0, 0.0),
+        ("lstm_idm", "spacing_mse", 0.0, 0.0, "idm+k_dv"),
+        ("lstm_idm", "spacing_mse", 1.0, 0.0, "idm+k_dv"),
+        ("lstm_idm", "spacing_mse", 0.0, 1.5, "idm+k_dv"),
+        ("lstm_idm", "spacing_mse", 0.0, 1.5, "idm"),  # the lag's gain is not the k_dv flag
+        ("lstm", "spacing_rmse", 0.0, 0.0, "idm+k_dv"),
     ],
 )
 def test_compiled_gradient_matches_autograd(
-    kind: str, loss: str, handover: float, lag: float, synthetic_events
+    kind: str, loss: str, handover: float, lag: float, head: str, synthetic_events
 ) -> None:
     torch.manual_seed(2)
-    config = ModelConfig(kind=kind, hidden=8, handover=handover, lag=lag)  # type: ignore[arg-type]
-    model = CarFollower(config)
+    model = CarFollower(_config(kind, handover, lag, head))
     ev = synthetic_events[0]
     stop = np.r_[ev.leader_speed[:12], np.zeros(len(ev) - 12)]
     crash = type(ev)(**{**ev.__dict__, "leader_speed": stop, "spacing": np.full(len(ev), 2.0)})
