@@ -7,7 +7,6 @@ compiled loop of `kernel` (NumPy weights): the same numbers as torch's.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -15,7 +14,7 @@ import numpy as np
 
 from metafollower.adapt import Params
 from metafollower.backend import to_numpy
-from metafollower.model import CarFollower, ModelConfig
+from metafollower.model import CarFollower, ModelConfig, lag_gains
 from metafollower.simulate import Batch, Rollout
 
 
@@ -90,25 +89,24 @@ def predict(
             dt,
         )
         seen = model.compiled_net(weights.arrays).observe(batch)
-        accel[idx] = _through_lag(seen.accel[:, -1], chosen, model.config, dt)
+        last = None if seen.params is None else seen.params[:, -1]
+        gains = lag_gains(model.config, last, len(chosen), dt)
+        accel[idx] = _through_lag(seen.accel[:, -1], chosen, gains, dt)
         if idm is not None and seen.params is not None:
             idm[idx] = np.asarray(seen.params[:, -1], dtype=np.float64)
     return accel, idm
 
 
 def _through_lag(
-    law: np.ndarray, histories: Sequence[History], config: ModelConfig, dt: float
+    law: np.ndarray, histories: Sequence[History], gains: np.ndarray, dt: float
 ) -> np.ndarray:
-    """The acceleration the car applies next: with a lag (`ModelConfig.lag`), from its last
-    observed speed change towards the law's, as the closed loop's first step does."""
+    """The acceleration the car applies next: with a lag (`ModelConfig.lag` or the head's),
+    from its last observed speed change towards the law's, as the closed loop's first step."""
     out = np.asarray(law, dtype=np.float64)
-    if config.lag <= 0:
-        return out
-    gain = 1.0 - math.exp(-dt / config.lag)
     for i, h in enumerate(histories):
-        if len(h) >= 2:
+        if gains[i] < 1.0 and len(h) >= 2:
             last = (float(h.follower_speed[-1]) - float(h.follower_speed[-2])) / dt
-            out[i] = last + gain * (out[i] - last)
+            out[i] = last + gains[i] * (out[i] - last)
     return out
 
 

@@ -71,6 +71,7 @@ class Net(NamedTuple):
     relative_gain: bool  # P = 6: IDM + the relative-speed term of parameter 5 (k_dv)
     handover: float  # s: the closed loop's start relaxes from the observed acceleration (0: off)
     lag: float  # s: the applied acceleration follows the law's through a first-order lag (0: off)
+    lag_index: int  # the head parameter that is the lag's time constant, per driver (-1: none)
 
 
 class Limits(NamedTuple):
@@ -385,6 +386,13 @@ def _lag_gain(dt, lag):
 
 
 @_inline
+def _step_lag_gain(dt, lag, lag_index, p):
+    """`_lag_gain` of this step: from the head's own lag (parameter `lag_index` of p) when it
+    has one, else from the network's fixed lag."""
+    return _lag_gain(dt, p[lag_index]) if lag_index >= 0 else _lag_gain(dt, lag)
+
+
+@_inline
 def _lag_start(speeds, warmup, dt):
     """(state, set) of the lag at the closed loop's start: the warm-up's last speed change;
     unset after a one-sample warm-up (the first step then applies the law's acceleration)."""
@@ -474,7 +482,7 @@ def _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a,
     v = obs_v[i, warmup - 1]
     hit[i] = -1
     residual, fade = 0.0, 0.0
-    lag_gain = _lag_gain(lim.dt, net.lag)
+    lagged = net.lag > 0.0 or net.lag_index >= 0
     applied, lagging = _lag_start(obs_v[i], warmup, lim.dt)
     for t in range(warmup - 1, T):
         a = _net_step(net, s, v, obs_vl[i, t], state, out_p[i, t])
@@ -483,7 +491,8 @@ def _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a,
             residual, fade = _handover(v_before, v_last, lim.dt, net.handover, a)
         a += residual
         residual *= fade
-        if net.lag > 0.0:
+        if lagged:
+            lag_gain = _step_lag_gain(lim.dt, net.lag, net.lag_index, out_p[i, t])
             a = applied + lag_gain * (a - applied) if lagging else a
             applied, lagging = a, True
         a = min(max(a, lim.a_min), lim.a_max)
@@ -550,8 +559,8 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
     scale, shift = net.scale, net.shift
     kind, delta, limit, gain = net.kind, net.delta, net.accel_limit, net.relative_gain
     tau = net.handover
-    lag = net.lag
-    lag_gain = _lag_gain(lim.dt, lag)  # not `gain`: that name holds the relative-speed flag
+    lag, lag_index = net.lag, net.lag_index
+    lagged = lag > 0.0 or lag_index >= 0
     XH = np.zeros((T + 1, 3 + H), np.float32)  # the cell's input [x, h_prev]; h_t = XH[t + 1, 3:]
     C = np.zeros((T + 1, H), np.float32)  # C[t] = c before step t (C[0], h_0 stay 0)
     G = np.empty((T, 4 * H), np.float32)  # gate activations i, f, o, g
@@ -564,6 +573,11 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
     gh = np.empty(H, np.float32)
     gc = np.empty(H, np.float32)
     graw = np.empty(P, np.float32)
+    # the lag's records: each step's gain (not `gain`: that name holds the relative-speed
+    # flag), the law's acceleration and the applied one it moved from
+    LG = np.ones(T, np.float32)
+    LAW = np.zeros(T, np.float32)
+    PREV = np.zeros(T, np.float32)
     total = 0.0
     for e in range(B):
         s = obs_s[e, 0]
@@ -591,8 +605,11 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
             if t >= warmup - 1:
                 a += residual
                 residual *= fade
-                if lag > 0.0:
-                    a = applied + lag_gain * (a - applied) if lagging else a
+                if lagged:
+                    LG[t] = _step_lag_gain(lim.dt, lag, lag_index, PP[t])
+                    LAW[t] = a
+                    PREV[t] = applied
+                    a = applied + LG[t] * (a - applied) if lagging else a
                     applied, lagging = a, True
             if warmup - 1 <= t < T - 1:
                 s, v = _ballistic(s, v, a, obs_vl[e, t], obs_vl[e, t + 1], lim)
@@ -625,13 +642,21 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
             ga = 0.0
             gs = 0.0
             gv = 0.0
+            g_lag = 0.0  # ∂L/∂(the head's lag time constant) at step t
             if warmup - 1 <= t < T - 1:  # step t moved the state to t + 1
                 gs, gv, ga = _ballistic_backward(gs_next, gv_next, lim.dt)
-            if lag > 0.0 and t >= warmup - 1:
+            if lagged and t >= warmup - 1:
                 g_applied = ga + g_later
-                held = t > warmup - 1 or warmup >= 2  # step t followed through the lag
-                ga = lag_gain * g_applied if held else g_applied
-                g_later = (1.0 - lag_gain) * g_applied if held else 0.0
+                if t > warmup - 1 or warmup >= 2:  # step t followed through the lag
+                    ga = LG[t] * g_applied
+                    g_later = (1.0 - LG[t]) * g_applied
+                    if lag_index >= 0:  # gain 1 − exp(−dt/τ): ∂gain/∂τ = −(1 − gain) dt/τ²
+                        tau_t = PP[t, lag_index]
+                        g_gain = g_applied * (LAW[t] - PREV[t])
+                        g_lag = -g_gain * (1.0 - LG[t]) * lim.dt / (tau_t * tau_t)
+                else:
+                    ga = g_applied
+                    g_later = 0.0
             if t >= warmup and t < hit and mask[e, t]:
                 gs += d_mse * 2.0 * (S[t] - obs_s[e, t]) / n
             if kind == KIND_LSTM:
@@ -640,6 +665,8 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
             else:
                 dv = V[t] - obs_vl[e, t]
                 gs_a, gv_a, gdv_a = _accel_backward(ga, S[t], V[t], dv, PP[t], delta, gain, graw)
+                if lag_index >= 0:
+                    graw[lag_index] = g_lag
                 _bounded_backward(span, ACT[t], graw)
             _head_backward(wh, XH[t + 1, 3:], graw, gh, gwh, gbh)
             gx0, gx1, gx2 = _cell_backward(w, XH[t], C[t], G[t], TC[t], gh, gc, dz, gw, gb)
@@ -728,6 +755,7 @@ def warm_up() -> None:
         True,
         1.0,
         1.0,
+        -1,
     )
     for batch in (1, PARALLEL_MIN_BATCH):
         x = np.full((batch, 4), 10.0, np.float32)

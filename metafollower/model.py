@@ -48,6 +48,11 @@ from metafollower.simulate import MAX_ACCEL, MAX_DECEL, Batch, Rollout, rollout
 ModelKind = Literal["lstm", "lstm_idm"]
 N_FEATURES = 3  # spacing, follower speed, Δv (follower − leader)
 TYPICAL_IDM = IDMParams(v0=30.0, T=1.5, s0=2.0, a=1.0, b=1.5)
+# A head parameter of this name is the lag's time constant (s), the driver's own: a static
+# head output, so the inner loop adapts it with v0, T, s0 (see ModelConfig.lag)
+LEARNED_LAG = "lag"
+LAG_BOUNDS = (0.05, 3.0)  # s: from next to none (a 0.1 s step closes 86 %) to a slow response
+LAG_START = 0.5  # s: the best fixed lag of reports/ablation.md, round 14
 
 
 @dataclass(frozen=True)
@@ -78,7 +83,24 @@ class ModelConfig:
     # with this time constant, from the follower's observed acceleration at the warm-up's end.
     # A car responds to its leader with a delay (powertrain, a driver's reaction) that a law
     # of the current state cannot express; at rest the lag is spent, so the gap is the law's.
+    # A head with a parameter named LEARNED_LAG takes each driver's own lag from it instead
+    # (then this stays 0).
     lag: float = 0.0
+
+    def __post_init__(self) -> None:
+        if LEARNED_LAG not in self.bounds:
+            return
+        names = list(self.bounds)
+        if self.kind != "lstm_idm" or LEARNED_LAG not in self.static_params or self.lag > 0:
+            raise ValueError("a learned lag needs kind lstm_idm, a static lag and lag = 0")
+        if names.index(LEARNED_LAG) < (6 if "k_dv" in names else 5):
+            raise ValueError("the learned lag must follow IDM's parameters and k_dv in the head")
+
+    @property
+    def lag_index(self) -> int:
+        """The head parameter that is each driver's lag (−1: none; the fixed `lag` if any)."""
+        names = self.param_names
+        return names.index(LEARNED_LAG) if LEARNED_LAG in names else -1
 
     @property
     def param_names(self) -> tuple[str, ...]:
@@ -125,7 +147,7 @@ class CarFollower(nn.Module):
             self.w_head.uniform_(-0.1 * k, 0.1 * k)  # start near the head bias
             self.w_head.mul_(self.get_buffer("head_mask"))
             if self.config.kind == "lstm_idm":
-                start = init_idm.as_dict() | {"k_dv": 0.3}
+                start = init_idm.as_dict() | {"k_dv": 0.3, LEARNED_LAG: LAG_START}
                 lo, hi = bounds_tensors(self.config.bounds)
                 values = torch.tensor([start[n] for n in self.config.bounds])
                 # inside the bounds, off the sigmoid's flat tails, where gradients still move it
@@ -189,6 +211,7 @@ class TorchNet:
         self.relative_gain = self.config.kind == "lstm_idm" and "k_dv" in self.config.bounds
         self.handover = self.config.handover  # read by `simulate.rollout`, as `lag`
         self.lag = self.config.lag
+        self.lag_index = self.config.lag_index
 
     def initial_carry(self, shape: tuple[int, ...]) -> tuple[torch.Tensor, torch.Tensor]:
         zeros = self.w_gates.new_zeros(*shape, self.config.hidden)
@@ -259,7 +282,7 @@ class CompiledNet:
             kernel.KIND_LSTM_IDM if cfg.kind == "lstm_idm" else kernel.KIND_LSTM,
             float(cfg.delta), float(cfg.accel_limit),
             bool(cfg.kind == "lstm_idm" and "k_dv" in cfg.bounds), float(cfg.handover),
-            float(cfg.lag),
+            float(cfg.lag), int(cfg.lag_index),
         )  # fmt: skip
 
     def kernel_net(self) -> kernel.Net:
@@ -326,6 +349,15 @@ class FixedLaw:
         if self.kind == "idm":
             return idm_accel(spacing, speed, dv, self.params, self.delta), None, None
         return ghr_accel(spacing, speed, dv, self.params), None, None
+
+
+def lag_gains(config: ModelConfig, params: np.ndarray | None, n: int, dt: float) -> np.ndarray:
+    """[n]: the share of the gap to the law's acceleration that one step of the lag closes, per
+    row of the head parameters `params` [n, P] (a learned lag) or the fixed lag; 1: no lag."""
+    if config.lag_index >= 0 and params is not None:
+        tau = np.asarray(params, dtype=np.float64)[:, config.lag_index]
+        return 1.0 - np.exp(-dt / tau)
+    return np.full(n, 1.0 - math.exp(-dt / config.lag) if config.lag > 0 else 1.0)
 
 
 def static_params(model: CarFollower, params: dict[str, Array]) -> dict[str, float]:

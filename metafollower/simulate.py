@@ -141,7 +141,8 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
     with a `handover` time constant τ > 0 (s) starts from the observed acceleration (the
     warm-up's last speed change): the offset to its own at the first step fades by exp(−t/τ).
     One with a `lag` > 0 (s) applies its acceleration through a first-order lag of that time
-    constant, from the same observed acceleration.
+    constant, from the same observed acceleration; one with a `lag_index` ≥ 0 takes that time
+    constant from its head parameter of that index (each driver's own).
     On torch; `kernel` is the same loop compiled for serving.
     """
     T = batch.steps
@@ -167,7 +168,8 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
     tau = float(getattr(policy, "handover", 0.0))
     residual: Array | float = 0.0
     lag = float(getattr(policy, "lag", 0.0))
-    gain = 1.0 - math.exp(-dt / lag) if lag > 0 else 1.0
+    lag_index = int(getattr(policy, "lag_index", -1))  # a head parameter: each driver's lag
+    gain: Array | float = 1.0 - math.exp(-dt / lag) if lag > 0 else 1.0
     applied = (obs_v[..., warmup - 1] - obs_v[..., warmup - 2]) / dt if warmup >= 2 else None
     for t in range(warmup - 1, T):
         a, carry, p = policy.step(s, v, obs_vl[..., t], carry)
@@ -178,7 +180,9 @@ def rollout(policy: Policy, batch: Batch, *, warmup: int) -> Rollout:
                 observed = (obs_v[..., warmup - 1] - obs_v[..., warmup - 2]) / dt
                 residual = (observed - a).detach()
         a = a + residual * math.exp(-(t - warmup + 1) * dt / tau) if tau > 0 else a
-        if lag > 0:  # the applied acceleration follows through a first-order lag
+        if lag > 0 or lag_index >= 0:  # the applied acceleration follows through a lag
+            if lag_index >= 0 and p is not None:
+                gain = 1.0 - torch.exp(-dt / p[..., lag_index])
             a = a if applied is None else applied + gain * (a - applied)
             applied = a
         accel_out.append(a.clamp(-MAX_DECEL, MAX_ACCEL))  # what the follower does

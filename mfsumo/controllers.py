@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from metafollower import inference
-from metafollower.model import CarFollower
+from metafollower.model import CarFollower, lag_gains
 
 
 @dataclass
@@ -59,8 +59,8 @@ class StatefulController:
         self.param_names = list(model.config.bounds) if model.config.kind == "lstm_idm" else []
         self._state: dict[str, tuple[torch.Tensor, ...]] = {}
         self._stacked: tuple[tuple[str, ...], Any] | None = None
-        lag = model.config.lag  # the model's acceleration lag: a vehicle's previous one held
-        self._lag_gain = 1.0 - float(np.exp(-model.config.dt / lag)) if lag > 0 else 1.0
+        # the model's acceleration lag (fixed or each driver's): a vehicle's previous one held
+        self._lagged = model.config.lag > 0 or model.config.lag_index >= 0
         self._applied: dict[str, float] = {}
 
     def forget(self, vehicle: str) -> None:
@@ -108,18 +108,22 @@ class StatefulController:
         for i, veh in enumerate(vehicles):
             self._state[veh] = tuple(part[i] for part in carry)
         params = None if p is None else p[:, 0].numpy().astype(np.float64)
-        return Decision(self._through_lag(vehicles, a[:, 0].numpy().astype(np.float64)), params)
+        law = a[:, 0].numpy().astype(np.float64)
+        return Decision(self._through_lag(vehicles, law, params), params)
 
-    def _through_lag(self, vehicles: Sequence[str], law: np.ndarray) -> np.ndarray:
+    def _through_lag(
+        self, vehicles: Sequence[str], law: np.ndarray, params: np.ndarray | None
+    ) -> np.ndarray:
         """With a lag, each vehicle's acceleration moves from its previous one towards the
         law's (a vehicle's first step: the law's, as a closed loop after a 1-sample warm-up)."""
-        if self._lag_gain >= 1.0:
+        if not self._lagged:
             return law
+        gains = lag_gains(self.model.config, params, len(vehicles), self.model.config.dt)
         out = law.copy()
         for i, veh in enumerate(vehicles):
             prev = self._applied.get(veh)
             if prev is not None:
-                out[i] = prev + self._lag_gain * (law[i] - prev)
+                out[i] = prev + gains[i] * (law[i] - prev)
             self._applied[veh] = float(out[i])
         return out
 

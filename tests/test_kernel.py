@@ -10,9 +10,9 @@ import torch
 from metafollower import kernel
 from metafollower.adapt import AdaptConfig, adapt, compiled_loss_and_grads, support_loss
 from metafollower.backend import to_numpy
-from metafollower.idm import HEAD_BOUNDS
+from metafollower.idm import HEAD_BOUNDS, STATIC_PARAM_NAMES
 from metafollower.inference import History, Weights, predict, rollout
-from metafollower.model import CarFollower, ModelConfig
+from metafollower.model import LAG_BOUNDS, LEARNED_LAG, CarFollower, ModelConfig
 from metafollower.simulate import Batch
 
 # float32 on both sides; differences come from operation order only
@@ -24,8 +24,19 @@ IDM_HEAD = {n: b for n, b in HEAD_BOUNDS.items() if n != "k_dv"}  # P = 5: no re
 
 
 def _config(kind: str, handover: float, lag: float, head: str) -> ModelConfig:
-    bounds = dict(IDM_HEAD if head == "idm" else HEAD_BOUNDS)
-    return ModelConfig(kind=kind, hidden=8, handover=handover, lag=lag, bounds=bounds)  # type: ignore[arg-type]
+    """head: "idm" (P = 5), "idm+k_dv" (the default head), "+lag" adds each driver's lag."""
+    bounds = dict(IDM_HEAD if head.startswith("idm") and "k_dv" not in head else HEAD_BOUNDS)
+    static = STATIC_PARAM_NAMES
+    if head.endswith("+lag"):
+        bounds[LEARNED_LAG], static = LAG_BOUNDS, (*static, LEARNED_LAG)
+    return ModelConfig(
+        kind=kind,  # type: ignore[arg-type]
+        hidden=8,
+        handover=handover,
+        lag=lag,
+        bounds=bounds,
+        static_params=static,
+    )
 
 
 def _weights(model: CarFollower) -> dict[str, torch.Tensor]:
@@ -47,6 +58,8 @@ def _both(model: CarFollower, batch: Batch):
         ("lstm_idm", 2.0, 0.0, "idm+k_dv"),
         ("lstm_idm", 1.0, 1.5, "idm+k_dv"),
         ("lstm_idm", 1.0, 1.5, "idm"),
+        ("lstm_idm", 1.0, 0.0, "idm+k_dv+lag"),
+        ("lstm_idm", 0.0, 0.0, "idm+lag"),
         ("lstm", 0.0, 0.0, "idm+k_dv"),
     ],
 )
@@ -181,6 +194,8 @@ def test_rollout_starts_from_the_given_state(small_model: CarFollower) -> None:
         ("lstm_idm", "spacing_mse", 1.0, 0.0, "idm+k_dv"),
         ("lstm_idm", "spacing_mse", 0.0, 1.5, "idm+k_dv"),
         ("lstm_idm", "spacing_mse", 0.0, 1.5, "idm"),  # the lag's gain is not the k_dv flag
+        ("lstm_idm", "spacing_mse", 1.0, 0.0, "idm+k_dv+lag"),  # each driver's lag, adapted
+        ("lstm_idm", "spacing_mse", 0.0, 0.0, "idm+lag"),
         ("lstm", "spacing_rmse", 0.0, 0.0, "idm+k_dv"),
     ],
 )
@@ -204,6 +219,10 @@ def test_compiled_gradient_matches_autograd(
     for name, got, g in zip(names, grads, ref, strict=True):
         scale = float(g.abs().max()) + 1e-12
         np.testing.assert_allclose(got.numpy(), g.numpy(), atol=GRAD_RTOL * scale, err_msg=name)
+    if model.config.lag_index >= 0:  # the lag's own entry, held to its own size
+        k, i = model.config.lag_index, names.index("b_head")
+        assert float(ref[i][k]) != 0.0
+        assert float(grads[i][k]) == pytest.approx(float(ref[i][k]), rel=GRAD_RTOL)
 
 
 def test_plain_adaptation_takes_the_same_steps_as_autograd(

@@ -65,6 +65,11 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         help="MetaFollower's acceleration lag, s (first order; 0: the law's at once)",
     )
     g.add_argument(
+        "--learned-lag",
+        action=argparse.BooleanOptionalAction,
+        help="each driver's own acceleration lag, adapted with v0, T, s0 (off)",
+    )
+    g.add_argument(
         "--synthetic-drivers",
         type=int,
         help="synthetic IDM drivers (T 0.8–2.5 s) added to the meta-train drivers (0)",
@@ -101,6 +106,7 @@ def _train_config(args: argparse.Namespace, base):
         "finetune_steps": args.finetune_steps,
         "synthetic_drivers": args.synthetic_drivers,
         "lag": args.lag,
+        "learned_lag": args.learned_lag,
     }
     config = replace(base, adapt=adapt, **{k: v for k, v in over.items() if v is not None})
     assert isinstance(adapt, AdaptConfig)

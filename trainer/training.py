@@ -26,8 +26,15 @@ from metafollower.adapt import (
 from metafollower.artifact import DataSummary, Manifest, save_artifact
 from metafollower.backend import to_numpy
 from metafollower.events import Event, group_by_driver
-from metafollower.idm import HEAD_BOUNDS, IDMParams
-from metafollower.model import CarFollower, ModelConfig, ModelKind, equilibrium_gap_of
+from metafollower.idm import HEAD_BOUNDS, STATIC_PARAM_NAMES, IDMParams
+from metafollower.model import (
+    LAG_BOUNDS,
+    LEARNED_LAG,
+    CarFollower,
+    ModelConfig,
+    ModelKind,
+    equilibrium_gap_of,
+)
 from metafollower.personalize import Adapter, adaptation_batch, start_of
 from metafollower.simulate import Batch, spacing_mse
 from trainer.distributed import RowLayout, TaskShare
@@ -45,6 +52,9 @@ class TrainConfig:
     # its free output can continue the observed acceleration by itself. 1 s: ablation round 5
     handover: float = 1.0
     lag: float = 0.0  # MetaFollower's acceleration lag (s, 0: off; see ModelConfig.lag)
+    # each driver's own lag instead: a static head parameter (model.LEARNED_LAG, from
+    # model.LAG_START), pre-trained per driver and adapted by the inner loop with v0, T, s0
+    learned_lag: bool = False
     pretrain_iters: int = 400
     pretrain_batch: int = 128
     pretrain_lr: float = 3e-3
@@ -150,6 +160,10 @@ def build_model(
     seed: int,
 ) -> CarFollower:
     mean, std = feature_stats(events)
+    bounds = {k: (float(lo), float(hi)) for k, (lo, hi) in config.head_bounds.items()}
+    static: tuple[str, ...] = STATIC_PARAM_NAMES
+    if config.learned_lag and kind == "lstm_idm":
+        bounds[LEARNED_LAG], static = LAG_BOUNDS, (*static, LEARNED_LAG)
     cfg = ModelConfig(
         kind=kind,
         hidden=config.hidden,
@@ -158,7 +172,8 @@ def build_model(
         dt=events[0].dt,
         feature_mean=mean,
         feature_std=std,
-        bounds={k: (float(lo), float(hi)) for k, (lo, hi) in config.head_bounds.items()},
+        bounds=bounds,
+        static_params=static,
         handover=config.handover if kind == "lstm_idm" else 0.0,
         lag=config.lag if kind == "lstm_idm" else 0.0,
     )
