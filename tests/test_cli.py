@@ -168,6 +168,19 @@ def test_lag_option_reaches_the_served_network(tmp_path, synthetic_csv) -> None:
     assert art.config.lag == 0.5 and art.model.compiled_net(art.model.state_dict()).net.lag == 0.5
 
 
+def test_learned_lag_option_gives_each_driver_a_lag_in_the_head(tmp_path, synthetic_csv) -> None:
+    from metafollower.model import LAG_BOUNDS, static_params
+
+    out = tmp_path / "artifact"
+    args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
+    assert main([*args, "--learned-lag"]) == 0
+    art = load_artifact(out)
+    assert art.config.lag == 0.0 and art.config.bounds["lag"] == LAG_BOUNDS
+    assert art.model.compiled_net(art.model.state_dict()).net.lag_index == 6
+    lag = static_params(art.model, dict(art.model.state_dict()))["lag"]
+    assert LAG_BOUNDS[0] < lag < LAG_BOUNDS[1]
+
+
 def test_subset_keeps_the_matching_drivers_or_the_others(tmp_path, synthetic_csv) -> None:
     from metafollower.events import group_by_driver, read_events
 

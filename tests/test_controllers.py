@@ -7,6 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
+from conftest import with_learned_lag
 
 from metafollower.inference import Weights
 from metafollower.model import CarFollower
@@ -42,3 +43,15 @@ def test_stateful_controller_carries_the_lag_per_vehicle(small_model: CarFollowe
     again = slow.step(["a"], ["d"], *(x[:1] for x in states[0])).accel
     fresh = _controller(small_model).step(["a"], ["d"], *(x[:1] for x in states[0])).accel
     assert again[0] == pytest.approx(fresh[0], abs=1e-6)
+
+
+def test_a_learned_lag_is_carried_as_the_same_fixed_lag(small_model: CarFollower) -> None:
+    """Each driver's lag from its head (a static parameter) steps as a fixed lag of that value."""
+    fixed = CarFollower(replace(small_model.config, lag=0.5))
+    fixed.load_state_dict(small_model.state_dict())
+    by_head, by_config = _controller(with_learned_lag(fixed, 0.5)), _controller(fixed)
+    for s, v, vl in [([30.0], [15.0], [17.0]), ([12.0], [15.0], [10.0]), ([20.0], [14.0], [14.0])]:
+        got = by_head.step(["a"], ["d"], np.array(s), np.array(v), np.array(vl))
+        want = by_config.step(["a"], ["d"], np.array(s), np.array(v), np.array(vl))
+        np.testing.assert_allclose(got.accel, want.accel, atol=1e-5)
+        assert got.params is not None and got.params[0, -1] == pytest.approx(0.5, rel=1e-4)

@@ -6,6 +6,7 @@ import numba
 import numpy as np
 import pytest
 import torch
+from conftest import with_learned_lag
 
 from metafollower import kernel
 from metafollower.adapt import AdaptConfig, adapt, compiled_loss_and_grads, support_loss
@@ -171,6 +172,28 @@ def test_predict_with_a_lag_is_the_closed_loops_first_step(synthetic_events) -> 
     first = lagged.compiled_net(weights.arrays).rollout(Batch.from_events([ev]).numpy())
     assert got == pytest.approx(float(first.follower_accel[0, 9]), abs=ACCEL_ATOL)
     assert abs(got - law) > 1e-3  # the lag made a difference here
+
+
+def test_a_learned_lag_runs_as_the_same_fixed_lag(synthetic_events) -> None:
+    """A head whose lag parameter says 0.8 s rolls out and predicts as a fixed 0.8 s lag, on
+    both engines: one lag law, wherever its time constant comes from."""
+    torch.manual_seed(6)
+    fixed = CarFollower(ModelConfig(hidden=8, handover=1.0, lag=0.8))
+    learned = with_learned_lag(fixed, 0.8)
+    batch = Batch.from_events(synthetic_events[:6])
+    (ref_fixed, out_fixed), (ref_learned, out_learned) = _both(fixed, batch), _both(learned, batch)
+    assert learned.config.lag == 0.0 and learned.config.lag_index == 6
+    assert float(ref_learned.params[0, -1, 6]) == pytest.approx(0.8, rel=1e-4)
+    for a, b in ((ref_fixed, ref_learned), (out_fixed, out_learned)):
+        np.testing.assert_allclose(np.asarray(a.spacing), np.asarray(b.spacing), atol=1e-3)
+        np.testing.assert_allclose(
+            np.asarray(a.follower_accel), np.asarray(b.follower_accel), atol=1e-4
+        )
+    histories = [History(e.spacing[:12], e.follower_speed[:12], e.leader_speed[:12])
+                 for e in synthetic_events[:4]]  # fmt: skip
+    got = predict(learned, Weights.of(_weights(learned)), histories, dt=0.1)[0]
+    want = predict(fixed, Weights.of(_weights(fixed)), histories, dt=0.1)[0]
+    np.testing.assert_allclose(got, want, atol=ACCEL_ATOL)
 
 
 def test_rollout_starts_from_the_given_state(small_model: CarFollower) -> None:
