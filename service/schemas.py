@@ -325,6 +325,12 @@ class RetrainIn(_Body):
     seed: int = 0
     meta_iters: int | None = Field(default=None, ge=0, le=100_000)
     pretrain_iters: int | None = Field(default=None, ge=0, le=100_000)
+    lag: float | None = Field(
+        default=None, ge=0.0, le=5.0, description="MetaFollower's acceleration lag, s (0: off)"
+    )
+    learned_lag: bool | None = Field(
+        default=None, description="each driver's own lag, adapted with v0, T, s0 (not with lag)"
+    )
 
 
 class ActivationOut(BaseModel):

@@ -179,6 +179,7 @@ def test_learned_lag_option_gives_each_driver_a_lag_in_the_head(tmp_path, synthe
     assert art.model.compiled_net(art.model.state_dict()).net.lag_index == 6
     lag = static_params(art.model, dict(art.model.state_dict()))["lag"]
     assert LAG_BOUNDS[0] < lag < LAG_BOUNDS[1]
+    assert main([*args, "--learned-lag", "--lag", "0.5"]) == 2  # one lag or the other
 
 
 def test_subset_keeps_the_matching_drivers_or_the_others(tmp_path, synthetic_csv) -> None:

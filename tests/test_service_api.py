@@ -410,6 +410,7 @@ def test_retrain_job_trains_registers_and_can_activate(db_url, artifact_dir, tmp
             "quick": True,
             "pretrain_iters": 2,
             "meta_iters": 1,
+            "learned_lag": True,  # the trainer's options pass through; a lagged model adapts
             "activate": True,
         }
         assert c.post("/v1/admin/retrain", headers=A, json=body).status_code == 403
@@ -434,6 +435,7 @@ def test_retrain_job_trains_registers_and_can_activate(db_url, artifact_dir, tmp
         assert readapt["status"] == "succeeded" and readapt["result"]["drivers"] == 1, readapt
         models = c.get("/v1/models", headers=A).json()
         assert len(models) == 2 and models[1]["manifest"]["data"]["drivers"] == 5
+        assert "lag" in models[1]["manifest"]["model"]["bounds"]
 
 
 def test_an_activation_elsewhere_reaches_this_instance(db_url, artifact_dir, tmp_path) -> None:

@@ -112,6 +112,10 @@ class TrainConfig:
     scratch_iters: int = 150  # "LSTM, no pre-train": Adam steps from a random init
     scratch_lr: float = 3e-3
 
+    def __post_init__(self) -> None:
+        if self.learned_lag and self.lag > 0:
+            raise ValueError("a fixed lag and each driver's own (learned_lag): one or the other")
+
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
 
