@@ -247,8 +247,9 @@ class RolloutIn(_Body):
     active model's; at most METAFOLLOWER_MAX_ROLLOUT_STEPS leader samples. With a model that
     has a handover (its manifest's model.handover, s), the first step takes the history's last
     speed change as its acceleration (zero from a held initial state) and relaxes to the
-    model's own; with a lag (model.lag, s) every step's acceleration follows the model's
-    through a first-order lag from that same start."""
+    model's own; with a lag (model.lag, s, or the driver's own: a head parameter "lag" in
+    model.bounds) every step's acceleration follows the model's through a first-order lag
+    from that same start."""
 
     dt: Dt
     leader_speed: list[Speed] = Field(min_length=2, max_length=HARD_SAMPLE_CAP)
