@@ -19,6 +19,7 @@ import torch
 from metafollower.adapt import AdaptConfig, apply_delta
 from metafollower.backend import to_numpy
 from metafollower.events import group_by_driver, read_events
+from metafollower.model import static_params
 from metafollower.personalize import Adapter
 from metafollower.simulate import Batch, spacing_mse
 from trainer.evaluate import EvalConfig, Split, steps_at_bounds, vehicle_folds, vehicle_of
@@ -84,6 +85,7 @@ def main() -> None:
     rows: dict[str, list[float]] = {"start": [], "personalised": [], "unguarded": []}
     rows |= {f"personalised[{name}]": [] for name in variants}
     at_bound: list[tuple[int, np.ndarray]] = []
+    own: dict[str, dict[str, float]] = {}  # each test driver's adapted static head parameters
     rng = np.random.default_rng(args.seed)
     for evs in split.test.values():
         if args.test_order == "shuffled":
@@ -100,6 +102,7 @@ def main() -> None:
         rows["unguarded"].append(score(apply_delta(start, outcome.delta)))
         if model.config.kind == "lstm_idm":
             at_bound.append(steps_at_bounds(model, outcome.params, Batch.from_events(query)))
+            own[evs[0].driver_id] = static_params(model, outcome.params)
         for name, varied in variants.items():
             rows[f"personalised[{name}]"].append(score(varied.personalize(support).params))
     info = trained.info
@@ -118,6 +121,7 @@ def main() -> None:
         **{f"{k}_mean": float(np.mean(v)) for k, v in rows.items()},
         **{f"{k}_median": float(np.median(v)) for k, v in rows.items()},
         "per_driver": {k: dict(zip(split.test, v, strict=True)) for k, v in rows.items()},
+        "static_params": own,
     }))  # fmt: skip
 
 
