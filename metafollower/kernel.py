@@ -386,10 +386,10 @@ def _lag_gain(dt, lag):
 
 
 @_inline
-def _step_lag_gain(dt, lag, lag_index, p):
+def _step_lag_gain(dt, fixed_gain, lag_index, p):
     """`_lag_gain` of this step: from the head's own lag (parameter `lag_index` of p) when it
-    has one, else from the network's fixed lag."""
-    return _lag_gain(dt, p[lag_index]) if lag_index >= 0 else _lag_gain(dt, lag)
+    has one, else the fixed lag's gain (computed once per event)."""
+    return _lag_gain(dt, p[lag_index]) if lag_index >= 0 else fixed_gain
 
 
 @_inline
@@ -483,6 +483,7 @@ def _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a,
     hit[i] = -1
     residual, fade = 0.0, 0.0
     lagged = net.lag > 0.0 or net.lag_index >= 0
+    fixed_gain = _lag_gain(lim.dt, net.lag)
     applied, lagging = _lag_start(obs_v[i], warmup, lim.dt)
     for t in range(warmup - 1, T):
         a = _net_step(net, s, v, obs_vl[i, t], state, out_p[i, t])
@@ -492,7 +493,7 @@ def _event(i, net, lim, obs_s, obs_v, obs_vl, mask, warmup, out_s, out_v, out_a,
         a += residual
         residual *= fade
         if lagged:
-            lag_gain = _step_lag_gain(lim.dt, net.lag, net.lag_index, out_p[i, t])
+            lag_gain = _step_lag_gain(lim.dt, fixed_gain, net.lag_index, out_p[i, t])
             a = applied + lag_gain * (a - applied) if lagging else a
             applied, lagging = a, True
         a = min(max(a, lim.a_min), lim.a_max)
@@ -561,6 +562,7 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
     tau = net.handover
     lag, lag_index = net.lag, net.lag_index
     lagged = lag > 0.0 or lag_index >= 0
+    fixed_gain = _lag_gain(lim.dt, lag)
     XH = np.zeros((T + 1, 3 + H), np.float32)  # the cell's input [x, h_prev]; h_t = XH[t + 1, 3:]
     C = np.zeros((T + 1, H), np.float32)  # C[t] = c before step t (C[0], h_0 stay 0)
     G = np.empty((T, 4 * H), np.float32)  # gate activations i, f, o, g
@@ -606,7 +608,7 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
                 a += residual
                 residual *= fade
                 if lagged:
-                    LG[t] = _step_lag_gain(lim.dt, lag, lag_index, PP[t])
+                    LG[t] = _step_lag_gain(lim.dt, fixed_gain, lag_index, PP[t])
                     LAW[t] = a
                     PREV[t] = applied
                     a = applied + LG[t] * (a - applied) if lagging else a
