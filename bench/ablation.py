@@ -45,7 +45,8 @@ def main() -> None:
         action="append",
         default=[],
         help="test-time only: NAME:field=JSON,... overrides of the trained AdaptConfig "
-        "(rates=start ignores the learned rates); one extra personalised row each",
+        "(rates=start ignores the learned rates; lag_rate=X multiplies a learned lag's "
+        "learned rate by X); one extra personalised row each",
     )
     p.add_argument(
         "--test-order",
@@ -80,8 +81,12 @@ def main() -> None:
     model, start = adapter.model, adapter.start
     variants: dict[str, Adapter] = {}
     for spec in args.variant:  # the trained start with another inner loop
-        name, (config, learned) = _variant(spec, tc.adapt)
-        variants[name] = Adapter(model, start, config, trained.inner_lrs if learned else None)
+        name, (config, learned, lag_rate) = _variant(spec, tc.adapt)
+        rates = trained.inner_lrs if learned else None
+        if rates is not None and lag_rate != 1.0:
+            rates = dict(rates, b_head=rates["b_head"].clone())
+            rates["b_head"][model.config.lag_index] *= lag_rate
+        variants[name] = Adapter(model, start, config, rates)
     rows: dict[str, list[float]] = {"start": [], "personalised": [], "unguarded": []}
     rows |= {f"personalised[{name}]": [] for name in variants}
     at_bound: list[tuple[int, np.ndarray]] = []
@@ -122,18 +127,24 @@ def main() -> None:
         **{f"{k}_median": float(np.median(v)) for k, v in rows.items()},
         "per_driver": {k: dict(zip(split.test, v, strict=True)) for k, v in rows.items()},
         "static_params": own,
+        "head_rates": (  # the learned inner rates of the head's bias, by head parameter
+            dict(zip(model.config.param_names, trained.inner_lrs["b_head"].tolist(), strict=True))
+            if trained.inner_lrs is not None and "b_head" in trained.inner_lrs else None
+        ),
     }))  # fmt: skip
 
 
-def _variant(spec: str, base: AdaptConfig) -> tuple[str, tuple[AdaptConfig, bool]]:
-    """'NAME:k=v,k=v' -> (NAME, (the trained config with those fields, use learned rates))."""
+def _variant(spec: str, base: AdaptConfig) -> tuple[str, tuple[AdaptConfig, bool, float]]:
+    """'NAME:k=v,k=v' -> (NAME, (the trained config with those fields, use learned rates,
+    the learned lag's rate factor))."""
     name, _, body = spec.partition(":")
     over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in body.split(",") if a)}
     learned = over.pop("rates", "learned") != "start"
+    lag_rate = float(over.pop("lag_rate", 1.0))
     config = replace(base, **over)
     if not learned:
         config = replace(config, learned_lr=False)
-    return name, (config, learned)
+    return name, (config, learned, lag_rate)
 
 
 if __name__ == "__main__":

@@ -55,6 +55,9 @@ class TrainConfig:
     # each driver's own lag instead: a static head parameter (model.LEARNED_LAG, from
     # model.LAG_START), pre-trained per driver and adapted by the inner loop with v0, T, s0
     learned_lag: bool = False
+    # the learned lag's inner rate starts at this × adapt.lr (Meta-SGD then learns it): its
+    # gradient is small beside v0's, T's and s0's, so at one common start the steps barely move it
+    lag_rate_scale: float = 1.0
     pretrain_iters: int = 400
     pretrain_batch: int = 128
     pretrain_lr: float = 3e-3
@@ -115,6 +118,10 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.learned_lag and self.lag > 0:
             raise ValueError("a fixed lag and each driver's own (learned_lag): one or the other")
+        if self.lag_rate_scale <= 0:
+            raise ValueError("lag_rate_scale must be positive")
+        if self.lag_rate_scale != 1.0 and not (self.learned_lag and self.adapt.learned_lr):
+            raise ValueError("lag_rate_scale scales a learned lag's learned inner rate")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -795,6 +802,9 @@ def train_network(
     tasks = make_tasks(train, model.config, config.adapt)
     validation = make_tasks({d: drivers[d] for d in val_ids}, model.config, config.adapt)
     rates = InnerRates(model, config.adapt) if config.adapt.learned_lr else None
+    if rates is not None and model.config.lag_index >= 0:
+        with torch.no_grad():
+            rates.log_rates["b_head"][model.config.lag_index] += math.log(config.lag_rate_scale)
     t0 = time.perf_counter()
     if config.first_order:
         history = meta_train_first_order(
