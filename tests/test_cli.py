@@ -1,5 +1,7 @@
 import json
+import math
 
+import numpy as np
 import pytest
 
 from metafollower.artifact import load_artifact
@@ -180,6 +182,16 @@ def test_learned_lag_option_gives_each_driver_a_lag_in_the_head(tmp_path, synthe
     lag = static_params(art.model, dict(art.model.state_dict()))["lag"]
     assert LAG_BOUNDS[0] < lag < LAG_BOUNDS[1]
     assert main([*args, "--learned-lag", "--lag", "0.5"]) == 2  # one lag or the other
+
+
+def test_a_learned_lags_inner_rate_can_start_larger(tmp_path, synthetic_csv) -> None:
+    out = tmp_path / "artifact"
+    args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
+    assert main([*args, "--learned-lag", "--lag-rate-scale", "10"]) == 0
+    rates = load_artifact(out).manifest.training["inner_rates"]["b_head"]
+    # two outer Adam steps (rate_lr 0.02) move each log rate by < 0.1: the 10× start shows
+    assert 10 * math.exp(-0.2) < rates[6] / np.median(rates[:6]) < 10 * math.exp(0.2)
+    assert main([*args, "--lag-rate-scale", "10"]) == 2  # no learned lag to scale
 
 
 def test_subset_keeps_the_matching_drivers_or_the_others(tmp_path, synthetic_csv) -> None:

@@ -70,6 +70,11 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         help="each driver's own acceleration lag, adapted with v0, T, s0 (off)",
     )
     g.add_argument(
+        "--lag-rate-scale",
+        type=float,
+        help="with --learned-lag: the lag's inner rate starts at this × the others' (1)",
+    )
+    g.add_argument(
         "--synthetic-drivers",
         type=int,
         help="synthetic IDM drivers (T 0.8–2.5 s) added to the meta-train drivers (0)",
@@ -107,6 +112,7 @@ def _train_config(args: argparse.Namespace, base):
         "synthetic_drivers": args.synthetic_drivers,
         "lag": args.lag,
         "learned_lag": args.learned_lag,
+        "lag_rate_scale": args.lag_rate_scale,
     }
     config = replace(base, adapt=adapt, **{k: v for k, v in over.items() if v is not None})
     assert isinstance(adapt, AdaptConfig)
