@@ -27,7 +27,7 @@ from trainer.report import code_version
 from trainer.training import TrainConfig, split_support_query, train_network
 
 
-def main() -> None:
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--events", default="data/zalazone.csv")
     p.add_argument("--fold", type=int, default=0)
@@ -38,14 +38,20 @@ def main() -> None:
     )
     p.add_argument("--test-events")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--set", nargs="*", default=[], help="TrainConfig field=JSON value")
-    p.add_argument("--adapt", nargs="*", default=[], help="AdaptConfig field=JSON value")
+    # "extend": `--set a=1 --set b=2` and `--set a=1 b=2` both set both (the report prints
+    # the first form)
+    p.add_argument(
+        "--set", nargs="*", action="extend", default=[], help="TrainConfig field=JSON value"
+    )
+    p.add_argument(
+        "--adapt", nargs="*", action="extend", default=[], help="AdaptConfig field=JSON value"
+    )
     p.add_argument(
         "--variant",
         action="append",
         default=[],
         help="test-time only: NAME:field=JSON,... overrides of the trained AdaptConfig "
-        "(rates=start ignores the learned rates; lag_rate=X multiplies a learned lag's "
+        '(rates="start" ignores the learned rates; lag_rate=X multiplies a learned lag\'s '
         "learned rate by X); one extra personalised row each",
     )
     p.add_argument(
@@ -56,6 +62,11 @@ def main() -> None:
         "support/query split, so support and query come from the same conditions (a "
         "diagnostic of how much the chronological split's shift costs, not the benchmark)",
     )
+    return p
+
+
+def main() -> None:
+    p = build_parser()
     args = p.parse_args()
     version = code_version()  # the code this run imported, not what the tree holds at its end
     torch.set_num_threads(1)
