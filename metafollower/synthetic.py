@@ -78,8 +78,9 @@ class _DriftingIDM:
 
     stateful = True
 
-    def __init__(self, schedule: torch.Tensor, noise: torch.Tensor):
+    def __init__(self, schedule: torch.Tensor, noise: torch.Tensor, lag: float = 0.0):
         self.schedule, self.noise = schedule, noise
+        self.lag = lag  # s: the applied acceleration follows IDM's through it (`rollout`)
 
     def initial_carry(self, shape: tuple[int, ...]) -> int:
         return 0
@@ -103,18 +104,23 @@ def generate(
     speed_noise: float = 0.03,
     driver: IDMParams | None = None,
     params: list[IDMParams] | None = None,
+    lags: list[float] | None = None,
     prefix: str = "syn",
 ) -> list[Event]:
     """Events of `drivers` synthetic drivers, each driver's events in chronological order.
 
     `driver` fixes every driver's base IDM parameters instead of drawing them; `params` gives
-    each driver its own (then `drivers` is its length). Driver ids are PREFIX + index + "@idm".
+    each driver its own (then `drivers` is its length). `lags` gives each driver a first-order
+    acceleration lag (s, 0: none), as a car's actuator or a human's response has. Driver ids
+    are PREFIX + index + "@idm".
     """
     rng = np.random.default_rng(seed)
     steps = round(seconds / dt)
     out: list[Event] = []
     if params is not None:
         drivers = len(params)
+    if lags is not None and len(lags) != drivers:
+        raise ValueError(f"{len(lags)} lags for {drivers} drivers")
     for d in range(drivers):
         drawn = sample_driver(rng)
         base = params[d] if params is not None else (driver or drawn)
@@ -142,7 +148,8 @@ def generate(
             dt=dt,
         )
         with torch.no_grad():
-            sim = rollout(_DriftingIDM(schedule, noise), batch, warmup=1)
+            policy = _DriftingIDM(schedule, noise, lags[d] if lags is not None else 0.0)
+            sim = rollout(policy, batch, warmup=1)
         spacing = sim.spacing.numpy().astype(np.float64)
         speed = sim.follower_speed.numpy().astype(np.float64)
         accel = sim.follower_accel.numpy().astype(np.float64)

@@ -201,6 +201,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--train-drivers", type=int, default=60)
     p.add_argument("--test-drivers", type=int, default=24)
     p.add_argument("--support-events", type=int, default=12, help="per test driver (12)")
+    p.add_argument(
+        "--lags",
+        nargs=2,
+        type=float,
+        metavar=("LO", "HI"),
+        help="give each synthetic driver an acceleration lag from LO–HI s (none)",
+    )
     p.add_argument("--quick", action="store_true", help="few iterations (smoke runs)")
     _add_train_options(p)
 
@@ -465,6 +472,7 @@ def cmd_identify(args: argparse.Namespace) -> None:
         train_drivers=args.train_drivers,
         test_drivers=args.test_drivers,
         support_events=args.support_events,
+        lags=tuple(args.lags) if args.lags else None,
     )
     code = code_version()  # before the run: what the results come from
     result = run_identification(
