@@ -23,20 +23,27 @@ def test_adaptation_recovers_each_drivers_equilibrium_gap() -> None:
 def test_synthetic_drivers_can_respond_through_a_lag() -> None:
     """A lagged driver's acceleration follows IDM's late: same leaders, same noise, a smoother
     and delayed response; one lag per driver."""
+    from functools import partial
+
     import numpy as np
     import pytest
 
     from metafollower.synthetic import generate, identification_drivers
 
-    params = identification_drivers(2, seed=3)
-    kw = {"params": params, "events_per_driver": 3, "seed": 3, "process_noise": 0.0}
-    prompt, lagged = generate(**kw), generate(**kw, lags=[0.0, 1.2])
+    events = partial(
+        generate,
+        params=identification_drivers(2, seed=3),
+        events_per_driver=3,
+        seed=3,
+        process_noise=0.0,
+    )
+    prompt, lagged = events(), events(lags=[0.0, 1.2])
     assert np.array_equal(prompt[0].follower_accel, lagged[0].follower_accel)  # lag 0: none
     a, b = prompt[3].follower_accel, lagged[3].follower_accel
     assert not np.allclose(a, b)
     assert np.abs(np.diff(b)).max() < np.abs(np.diff(a)).max()  # the lag smooths the response
     with pytest.raises(ValueError, match="lags for"):
-        generate(**kw, lags=[0.5])
+        events(lags=[0.5])
 
 
 def test_identification_scores_the_adapted_lags_of_lagged_drivers() -> None:
