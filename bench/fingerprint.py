@@ -3,6 +3,10 @@
 Two runs that print the same `weights_sha256` trained the same network to the bit:
 
     python -m bench.fingerprint --fold 1 --seed 0
+
+The record names the events' hash and the machine, because both move the bits: the import and
+the compiled kernels (numba builds for the host CPU) round differently under AVX2 and AVX-512
+(reports/ablation.md, round 16).
 """
 
 from __future__ import annotations
@@ -13,9 +17,9 @@ import json
 
 import torch
 
-from metafollower.events import group_by_driver, read_events
+from metafollower.events import events_hash, group_by_driver, read_events
 from trainer.evaluate import EvalConfig, Split, vehicle_folds
-from trainer.report import code_version
+from trainer.report import code_version, machine
 from trainer.training import TrainConfig, TrainedNetwork, train_network
 
 
@@ -48,6 +52,7 @@ def main() -> None:
         "weights_sha256": digest.hexdigest(),
         "pooled_idm_spacing_mse": info.get("pooled_idm_spacing_mse"),
         "best_iteration": info["meta_best_iteration"], "meta_validation": info["meta_validation"],
+        "events_sha256": events_hash(read_events(args.events)), "machine": machine(),
     }))  # fmt: skip
 
 
