@@ -75,6 +75,10 @@ def main() -> None:
     )
     over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in args.adapt)}
     tc = replace(tc, adapt=replace(tc.adapt, **over))
+    specs = [_variant(spec, tc.adapt) for spec in args.variant]
+    for name, (_, learned, lag_rate) in specs:  # refused before any data is read, not after
+        if lag_rate != 1.0 and not (learned and tc.learned_lag and tc.adapt.learned_lr):
+            p.error(f"--variant {name}: lag_rate scales a learned lag's learned rate")
     if (args.train_events is None) != (args.test_events is None):
         p.error("--train-events and --test-events go together")
     if args.train_events:
@@ -91,8 +95,7 @@ def main() -> None:
     adapter = trained.adapter()
     model, start = adapter.model, adapter.start
     variants: dict[str, Adapter] = {}
-    for spec in args.variant:  # the trained start with another inner loop
-        name, (config, learned, lag_rate) = _variant(spec, tc.adapt)
+    for name, (config, learned, lag_rate) in specs:  # the trained start, another inner loop
         rates = trained.inner_lrs if learned else None
         if rates is not None and lag_rate != 1.0:
             rates = dict(rates, b_head=rates["b_head"].clone())

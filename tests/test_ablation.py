@@ -12,3 +12,17 @@ def test_a_variant_can_scale_the_learned_lags_rate() -> None:
     assert (name, config.steps, learned, lag_rate) == ("fast", 3, True, 10.0)
     _, (config, learned, lag_rate) = _variant('plain:rates="start"', AdaptConfig(learned_lr=True))
     assert not learned and not config.learned_lr and lag_rate == 1.0
+
+
+def test_a_lag_rate_variant_without_a_learned_lag_is_refused_at_once(monkeypatch) -> None:
+    import sys
+
+    import pytest
+
+    from bench.ablation import main
+
+    argv = ["ablation", "--events", "/nonexistent.csv", "--variant", "x:lag_rate=10"]
+    monkeypatch.setattr(sys, "argv", argv)
+    with pytest.raises(SystemExit) as refused:
+        main()  # before the events are read: the file does not exist
+    assert refused.value.code == 2

@@ -37,9 +37,9 @@ def test_synthetic_drivers_can_respond_through_a_lag() -> None:
         seed=3,
         process_noise=0.0,
     )
-    prompt, lagged = events(), events(lags=[0.0, 1.2])
-    assert np.array_equal(prompt[0].follower_accel, lagged[0].follower_accel)  # lag 0: none
-    a, b = prompt[3].follower_accel, lagged[3].follower_accel
+    direct, lagged = events(), events(lags=[0.0, 1.2])
+    assert np.array_equal(direct[0].follower_accel, lagged[0].follower_accel)  # lag 0: none
+    a, b = direct[3].follower_accel, lagged[3].follower_accel
     assert not np.allclose(a, b)
     assert np.abs(np.diff(b)).max() < np.abs(np.diff(a)).max()  # the lag smooths the response
     with pytest.raises(ValueError, match="lags for"):
