@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from dataclasses import replace
 
@@ -19,9 +20,9 @@ import torch
 from metafollower.adapt import AdaptConfig, apply_delta
 from metafollower.backend import to_numpy
 from metafollower.events import group_by_driver, read_events
-from metafollower.model import static_params
-from metafollower.personalize import Adapter
-from metafollower.simulate import Batch, spacing_mse
+from metafollower.model import CarFollower, static_params
+from metafollower.personalize import Adapter, adaptation_batch
+from metafollower.simulate import Batch, spacing_mse, speed_mse
 from trainer.evaluate import EvalConfig, Split, steps_at_bounds, vehicle_folds, vehicle_of
 from trainer.report import code_version
 from trainer.training import TrainConfig, split_support_query, train_network
@@ -52,7 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         help="test-time only: NAME:field=JSON,... overrides of the trained AdaptConfig "
         '(rates="start" ignores the learned rates; lag_rate=X multiplies a learned lag\'s '
-        "learned rate by X); one extra personalised row each",
+        'learned rate by X; lag_search="speed" or "spacing" then sets the learned lag to the '
+        "grid value whose support rollout fits that best); one extra personalised row each",
     )
     p.add_argument(
         "--test-order",
@@ -76,9 +78,13 @@ def main() -> None:
     over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in args.adapt)}
     tc = replace(tc, adapt=replace(tc.adapt, **over))
     specs = [_variant(spec, tc.adapt) for spec in args.variant]
-    for name, (_, learned, lag_rate) in specs:  # refused before any data is read, not after
+    for name, (_, learned, lag_rate, search) in specs:  # refused before any data is read
         if lag_rate != 1.0 and not (learned and tc.learned_lag and tc.adapt.learned_lr):
             p.error(f"--variant {name}: lag_rate scales a learned lag's learned rate")
+        if search is not None and (search not in LAG_FITS or not tc.learned_lag):
+            p.error(
+                f"--variant {name}: lag_search is one of {sorted(LAG_FITS)}, with a learned lag"
+            )
     if (args.train_events is None) != (args.test_events is None):
         p.error("--train-events and --test-events go together")
     if args.train_events:
@@ -95,7 +101,10 @@ def main() -> None:
     adapter = trained.adapter()
     model, start = adapter.model, adapter.start
     variants: dict[str, Adapter] = {}
-    for name, (config, learned, lag_rate) in specs:  # the trained start, another inner loop
+    searches: dict[str, str] = {}
+    for name, (config, learned, lag_rate, search) in specs:  # the start, another inner loop
+        if search is not None:
+            searches[name] = search
         rates = trained.inner_lrs if learned else None
         if rates is not None and lag_rate != 1.0:
             rates = dict(rates, b_head=rates["b_head"].clone())
@@ -123,7 +132,13 @@ def main() -> None:
             at_bound.append(steps_at_bounds(model, outcome.params, Batch.from_events(query)))
             own[evs[0].driver_id] = static_params(model, outcome.params)
         for name, varied in variants.items():
-            rows[f"personalised[{name}]"].append(score(varied.personalize(support).params))
+            params = varied.personalize(support).params
+            if name in searches:
+                batch = adaptation_batch(support, model.config, varied.config)
+                params = _searched_lag(model, params, batch, searches[name]) if batch else params
+                lag = static_params(model, params)["lag"]
+                own[evs[0].driver_id][f"lag[{name}]"] = lag
+            rows[f"personalised[{name}]"].append(score(params))
     info = trained.info
     steps = sum(n for n, _ in at_bound)
     counts = np.sum([c for _, c in at_bound], axis=0) if at_bound else np.zeros(0)
@@ -148,17 +163,47 @@ def main() -> None:
     }))  # fmt: skip
 
 
-def _variant(spec: str, base: AdaptConfig) -> tuple[str, tuple[AdaptConfig, bool, float]]:
+Variant = tuple[AdaptConfig, bool, float, str | None]
+
+
+def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
     """'NAME:k=v,k=v' -> (NAME, (the trained config with those fields, use learned rates,
-    the learned lag's rate factor))."""
+    the learned lag's rate factor, the lag search's fit or None))."""
     name, _, body = spec.partition(":")
     over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in body.split(",") if a)}
     learned = over.pop("rates", "learned") != "start"
     lag_rate = float(over.pop("lag_rate", 1.0))
+    search = over.pop("lag_search", None)
     config = replace(base, **over)
     if not learned:
         config = replace(config, learned_lr=False)
-    return name, (config, learned, lag_rate)
+    return name, (config, learned, lag_rate, search)
+
+
+# A diagnostic, not the service's recipe: after the inner loop, the learned lag set to the value
+# of this grid whose rollout on the support fits best; by the speed error, where a delay shows
+# directly, or by the spacing error the inner loop descends (ablation round 16).
+LAG_GRID = tuple(round(0.1 * k, 1) for k in range(1, 21))  # s
+LAG_FITS = {"speed": speed_mse, "spacing": spacing_mse}
+
+
+def _searched_lag(
+    model: CarFollower, params: dict[str, torch.Tensor], batch: Batch, fit: str
+) -> dict[str, torch.Tensor]:
+    """`params` with the head's lag at the LAG_GRID value whose rollout on `batch` fits best."""
+    arrays, i = batch.numpy(), model.config.lag_index
+    lo, hi = model.config.bounds["lag"]
+
+    def with_lag(lag: float) -> dict[str, torch.Tensor]:
+        head = params["b_head"].clone()
+        head[i] = math.log((lag - lo) / (hi - lag))  # the inverse of the head's squashing
+        return dict(params, b_head=head)
+
+    def error(lag: float) -> float:
+        result = model.compiled_net(to_numpy(with_lag(lag))).rollout(arrays)
+        return float(LAG_FITS[fit](result, arrays).mean())
+
+    return with_lag(min(LAG_GRID, key=error))
 
 
 if __name__ == "__main__":

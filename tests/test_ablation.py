@@ -1,3 +1,5 @@
+import pytest
+
 from bench.ablation import _variant, build_parser
 from metafollower.adapt import AdaptConfig
 
@@ -8,10 +10,13 @@ def test_repeated_set_options_all_apply() -> None:
 
 
 def test_a_variant_can_scale_the_learned_lags_rate() -> None:
-    name, (config, learned, lag_rate) = _variant("fast:lag_rate=10,steps=3", AdaptConfig())
-    assert (name, config.steps, learned, lag_rate) == ("fast", 3, True, 10.0)
-    _, (config, learned, lag_rate) = _variant('plain:rates="start"', AdaptConfig(learned_lr=True))
+    name, (config, learned, lag_rate, search) = _variant("fast:lag_rate=10,steps=3", AdaptConfig())
+    assert (name, config.steps, learned, lag_rate, search) == ("fast", 3, True, 10.0, None)
+    _, (config, learned, lag_rate, _) = _variant(
+        'plain:rates="start"', AdaptConfig(learned_lr=True)
+    )
     assert not learned and not config.learned_lr and lag_rate == 1.0
+    assert _variant('s:lag_search="speed"', AdaptConfig())[1][3] == "speed"
 
 
 def test_a_lag_rate_variant_without_a_learned_lag_is_refused_at_once(monkeypatch) -> None:
@@ -26,3 +31,34 @@ def test_a_lag_rate_variant_without_a_learned_lag_is_refused_at_once(monkeypatch
     with pytest.raises(SystemExit) as refused:
         main()  # before the events are read: the file does not exist
     assert refused.value.code == 2
+
+
+def test_the_lag_search_finds_the_lag_that_made_the_data(synthetic_events) -> None:
+    """Observations rolled out by the model itself with a head lag of 1.2 s: from a start at
+    0.5 s the speed-fit search returns 1.2 s, the grid value with no error at all."""
+    import dataclasses
+
+    import torch
+    from conftest import with_learned_lag
+
+    from bench.ablation import _searched_lag
+    from metafollower.backend import to_numpy
+    from metafollower.idm import unsquash
+    from metafollower.model import LAG_BOUNDS, LEARNED_LAG, CarFollower, ModelConfig, static_params
+    from metafollower.simulate import Batch
+
+    torch.manual_seed(6)
+    model = with_learned_lag(CarFollower(ModelConfig(hidden=8, handover=1.0)), 1.2)
+    truth = {n: p.detach().clone() for n, p in model.named_parameters()}
+    batch = Batch.from_events(synthetic_events[:6])
+    made = model.compiled_net(to_numpy(truth)).rollout(batch.numpy())
+    observed = dataclasses.replace(
+        batch,
+        spacing=torch.as_tensor(made.spacing),
+        follower_speed=torch.as_tensor(made.follower_speed),
+    )
+    raw = unsquash(torch.tensor([0.5]), {LEARNED_LAG: LAG_BOUNDS})
+    start = dict(truth, b_head=torch.cat([truth["b_head"][:-1], raw]))
+    assert static_params(model, start)["lag"] == pytest.approx(0.5, rel=1e-4)
+    found = _searched_lag(model, start, observed, "speed")
+    assert static_params(model, found)["lag"] == pytest.approx(1.2, rel=1e-4)
