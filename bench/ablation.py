@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from dataclasses import replace
 
@@ -20,7 +19,8 @@ import torch
 from metafollower.adapt import AdaptConfig, apply_delta
 from metafollower.backend import to_numpy
 from metafollower.events import group_by_driver, read_events
-from metafollower.model import CarFollower, static_params
+from metafollower.idm import unsquash
+from metafollower.model import LEARNED_LAG, CarFollower, static_params
 from metafollower.personalize import Adapter, adaptation_batch
 from metafollower.simulate import Batch, spacing_mse, speed_mse
 from trainer.evaluate import EvalConfig, Split, steps_at_bounds, vehicle_folds, vehicle_of
@@ -192,11 +192,11 @@ def _searched_lag(
 ) -> dict[str, torch.Tensor]:
     """`params` with the head's lag at the LAG_GRID value whose rollout on `batch` fits best."""
     arrays, i = batch.numpy(), model.config.lag_index
-    lo, hi = model.config.bounds["lag"]
+    bounds = {LEARNED_LAG: model.config.bounds[LEARNED_LAG]}
 
     def with_lag(lag: float) -> dict[str, torch.Tensor]:
         head = params["b_head"].clone()
-        head[i] = math.log((lag - lo) / (hi - lag))  # the inverse of the head's squashing
+        head[i] = unsquash(torch.tensor([lag]), bounds)[0]
         return dict(params, b_head=head)
 
     def error(lag: float) -> float:

@@ -68,6 +68,7 @@ def run_identification(
     test_params = identification_drivers(config.test_drivers, seed=seed + 1000)
     test_lags = _lags(config, config.test_drivers, seed=seed + 1000)
     learned_lag = "lag" in model.config.static_params
+    population_lag = static_params(model, meta_init)["lag"] if learned_lag else None
     test_events = group_by_driver(
         generate(
             params=test_params,
@@ -100,7 +101,7 @@ def run_identification(
                 activated=outcome.activated,
                 drift=own.drift,
                 true_lag=lag,
-                population_lag=static_params(model, meta_init)["lag"] if learned_lag else None,
+                population_lag=population_lag,
                 adapted_lag=static_params(model, outcome.params)["lag"] if learned_lag else None,
             )
         )
