@@ -18,7 +18,7 @@ from torch.func import functional_call
 from metafollower import kernel
 from metafollower.backend import to_numpy
 from metafollower.model import CarFollower
-from metafollower.simulate import MAX_ACCEL, MAX_DECEL, Batch, spacing_mse
+from metafollower.simulate import MAX_ACCEL, MAX_DECEL, Batch, spacing_mse, speed_mse
 
 Params = dict[str, torch.Tensor]
 HEAD = ("w_head", "b_head")  # the layer that outputs the IDM parameters
@@ -39,6 +39,10 @@ class AdaptConfig:
     # inner loss over the support events: "spacing_mse" (closed-loop, m², the headline metric)
     # or "spacing_rmse" (mean of per-event RMSE, m: less dominated by one diverging event)
     loss: Literal["spacing_mse", "spacing_rmse"] = "spacing_mse"
+    # the inner loss adds speed_weight × the closed-loop speed MSE (m²/s²): the speed shows a
+    # driver's response (its delay, its gain) before the spacing integrates it; 0: off. The
+    # query loss that meta-training descends stays the spacing loss alone.
+    speed_weight: float = 0.0
     max_events: int = 64  # support events used per adaptation (the latest ones)
     learned_lr: bool = False  # Meta-SGD: per-weight inner rates, meta-learned, in the artifact
     # newest share of a driver's events held out to accept a delta (0: none held out, none
@@ -47,6 +51,10 @@ class AdaptConfig:
     # the guard refuses a delta only if its held-out error exceeds (1 + guard_tolerance) × the
     # error of what is served: 0 refuses any increase; larger values catch divergence only
     guard_tolerance: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.speed_weight >= 0:  # NaN too
+            raise ValueError("speed_weight must be ≥ 0")
 
 
 def adapted_names(model: CarFollower, scope: AdaptScope) -> list[str]:
@@ -60,14 +68,20 @@ def adapted_names(model: CarFollower, scope: AdaptScope) -> list[str]:
 
 
 def support_loss(
-    model: CarFollower, params: Params, batch: Batch, loss: str = "spacing_mse"
+    model: CarFollower,
+    params: Params,
+    batch: Batch,
+    loss: str = "spacing_mse",
+    speed_weight: float = 0.0,
 ) -> torch.Tensor:
-    """Mean closed-loop spacing loss over the events; [D] for per-driver params [D, ...]."""
+    """Mean closed-loop spacing loss over the events (plus speed_weight × the speed MSE);
+    [D] for per-driver params [D, ...]."""
     result = functional_call(model, params, (batch,))
     mse = spacing_mse(result, batch)
-    if loss == "spacing_rmse":
-        return torch.sqrt(mse + 1e-6).mean(-1)
-    return mse.mean(-1)
+    per_event = torch.sqrt(mse + 1e-6) if loss == "spacing_rmse" else mse
+    if speed_weight > 0:
+        per_event = per_event + speed_weight * speed_mse(result, batch)
+    return per_event.mean(-1)
 
 
 def per_driver(params: Params, drivers: int) -> Params:
@@ -111,10 +125,12 @@ def adapt(
     compiled = support.numpy() if not differentiable and not batched else None
     for _ in range(config.steps):
         if compiled is not None:
-            value, raw = compiled_loss_and_grads(model, fast, compiled, config.loss, names)
+            value, raw = compiled_loss_and_grads(
+                model, fast, compiled, config.loss, names, speed_weight=config.speed_weight
+            )
             losses.append(value)
         else:
-            loss = support_loss(model, fast, support, config.loss)
+            loss = support_loss(model, fast, support, config.loss, config.speed_weight)
             losses.append(float(loss.detach().mean()))
             raw = list(
                 torch.autograd.grad(loss.sum(), [fast[n] for n in names], create_graph=create_graph)
@@ -132,7 +148,13 @@ def adapt(
 
 
 def compiled_loss_and_grads(
-    model: CarFollower, params: Params, support: Batch, loss: str, names: list[str]
+    model: CarFollower,
+    params: Params,
+    support: Batch,
+    loss: str,
+    names: list[str],
+    *,
+    speed_weight: float = 0.0,
 ) -> tuple[float, list[torch.Tensor]]:
     """`support_loss` and its gradient for the named tensors, from `kernel` (NumPy batch)."""
     net = model.compiled_net(to_numpy(params)).kernel_net()
@@ -146,6 +168,7 @@ def compiled_loss_and_grads(
         support.mask,
         warmup=model.config.history,
         rmse=loss == "spacing_rmse",
+        speed_weight=speed_weight,
     )
     # the static head outputs read the bias only: their w_head columns get no gradient
     grads["w_head"] = grads["w_head"] * model.get_buffer("head_mask").numpy()

@@ -31,7 +31,7 @@ from metafollower.model import CarFollower, ModelConfig
 
 INNER_LR_PREFIX = "inner_lr."  # Meta-SGD rates share the weights file
 FORMAT = "metafollower-artifact"
-FORMAT_VERSION = 5
+FORMAT_VERSION = 6
 WEIGHTS_FILE = "weights.safetensors"
 MANIFEST_FILE = "manifest.json"
 UPGRADE_COMMAND = "python -m trainer upgrade-artifact"
@@ -39,6 +39,7 @@ V1_EVENT_WINDOW = 150  # what code reading format 1 cut events and histories to
 V2_GUARD_TOLERANCE = 0.0  # the guard of code reading formats 1 and 2: refuse any rise
 V3_HANDOVER = 0.0  # code reading formats 1 to 3 started every closed loop at the law's own
 V4_LAG = 0.0  # code reading formats 1 to 4 applied the law's acceleration at once
+V5_SPEED_WEIGHT = 0.0  # code reading formats 1 to 5 adapted on the spacing loss alone
 
 
 class ArtifactError(RuntimeError):
@@ -365,4 +366,14 @@ def _from_v4(raw: dict[str, Any], source: Path) -> dict[str, Any]:
     return {**raw, "format_version": 5, "model": {**model, "lag": V4_LAG}}
 
 
-_UPGRADES = {1: _from_v1, 2: _from_v2, 3: _from_v3, 4: _from_v4}  # format N → N + 1
+def _from_v5(raw: dict[str, Any], source: Path) -> dict[str, Any]:
+    """Format 5 → 6: the adaptation gains the inner loss's speed weight; 0 is the inner loss
+    code reading format 5 ran (the spacing loss alone)."""
+    adaptation = raw.get("adaptation")
+    if not isinstance(adaptation, dict):
+        raise ArtifactError(f"{source}: format 5 manifest without key 'adaptation'")
+    adaptation = {**adaptation, "speed_weight": V5_SPEED_WEIGHT}
+    return {**raw, "format_version": 6, "adaptation": adaptation}
+
+
+_UPGRADES = {1: _from_v1, 2: _from_v2, 3: _from_v3, 4: _from_v4, 5: _from_v5}  # N → N + 1

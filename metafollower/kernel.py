@@ -544,8 +544,13 @@ def _observed_parallel(net, obs_s, obs_v, obs_vl, out_a, out_p):
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
-def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, gwh, gbh):
+def _loss_and_grad(
+    net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, speed_weight, gw, gb, gwh, gbh
+):
     """Summed per-event support loss; its gradient is added to gw, gb, gwh, gbh (float64).
+
+    An event's loss is its spacing MSE (its RMSE with `rmse`) plus speed_weight × its speed
+    MSE; after a collision the speed is frozen at its value then, as the spacing is at 0.
 
     The backward of the closed loop by hand (backpropagation through time): what torch's
     autograd computes for `adapt.support_loss`, including its rules: the ballistic step
@@ -635,6 +640,17 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
         else:
             total += mse
             d_mse = 1.0
+        # the speed term: after the hit the frozen speed V[hit] is what each step's error reads
+        g_frozen = 0.0  # ∂(speed term)/∂V[hit], summed over the frozen steps
+        if speed_weight > 0.0:
+            speed_sq = 0.0
+            for t in range(warmup, T):
+                if mask[e, t]:
+                    err = (V[t] if t < hit else V[hit]) - obs_v[e, t]
+                    speed_sq += err * err
+                    if t >= hit:
+                        g_frozen += 2.0 * speed_weight * err / n
+            total += speed_weight * speed_sq / n
         gh[:] = 0.0
         gc[:] = 0.0
         gs_next = 0.0
@@ -661,6 +677,9 @@ def _loss_and_grad(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, gw, gb, g
                     g_later = 0.0
             if t >= warmup and t < hit and mask[e, t]:
                 gs += d_mse * 2.0 * (S[t] - obs_s[e, t]) / n
+                gv += 2.0 * speed_weight * (V[t] - obs_v[e, t]) / n
+            if t == hit and t >= warmup:
+                gv += g_frozen
             if kind == KIND_LSTM:
                 gs_a, gv_a, gdv_a = 0.0, 0.0, 0.0
                 graw[0] = _limited_backward(limit, ACT[t], ga)
@@ -725,9 +744,19 @@ def observed(net: Net, spacing, speed, leader_speed) -> tuple[np.ndarray, np.nda
 
 
 def loss_and_grad(
-    net: Net, lim: Limits, spacing, speed, leader_speed, mask, *, warmup: int, rmse: bool
+    net: Net,
+    lim: Limits,
+    spacing,
+    speed,
+    leader_speed,
+    mask,
+    *,
+    warmup: int,
+    rmse: bool,
+    speed_weight: float = 0.0,
 ) -> tuple[float, dict[str, np.ndarray]]:
-    """Mean support loss over the events [B, T] and its gradient, by weight name."""
+    """Mean support loss over the events [B, T] and its gradient, by weight name: the spacing
+    loss plus speed_weight × the speed MSE (m²/s²)."""
     s, v, vl = _f32(spacing), _f32(speed), _f32(leader_speed)
     grads = {
         "w_gates": np.zeros(net.w.shape),
@@ -736,7 +765,8 @@ def loss_and_grad(
         "b_head": np.zeros(net.bh.shape),
     }
     m = np.ascontiguousarray(mask, dtype=np.bool_)
-    total = _loss_and_grad(net, lim, s, v, vl, m, warmup, rmse, *grads.values())
+    weight = float(speed_weight)
+    total = _loss_and_grad(net, lim, s, v, vl, m, warmup, rmse, weight, *grads.values())
     B = s.shape[0]
     return total / B, {n: g / B for n, g in grads.items()}
 

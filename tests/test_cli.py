@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from metafollower.artifact import load_artifact
+from metafollower.events import read_events
 from trainer.cli import main
 from trainer.evaluate import MODEL_NAMES
 
@@ -192,6 +193,22 @@ def test_a_learned_lags_inner_rate_can_start_larger(tmp_path, synthetic_csv) -> 
     # two outer Adam steps (rate_lr 0.02) move each log rate by < 0.1: the 10× start shows
     assert 10 * math.exp(-0.2) < rates[6] / np.median(rates[:6]) < 10 * math.exp(0.2)
     assert main([*args, "--lag-rate-scale", "10"]) == 2  # no learned lag to scale
+
+
+def test_the_inner_loss_speed_weight_reaches_the_artifact(tmp_path, synthetic_csv) -> None:
+    from metafollower.adapt import support_loss
+    from metafollower.simulate import Batch
+
+    out = tmp_path / "artifact"
+    args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
+    assert main([*args, "--speed-weight", "5"]) == 0
+    art = load_artifact(out)
+    assert art.adapt_config.speed_weight == 5.0  # what the service's inner loop will read
+    batch = Batch.from_events(read_events(synthetic_csv)[:4])
+    params = dict(art.model.named_parameters())
+    spacing_only = float(support_loss(art.model, params, batch))
+    assert float(support_loss(art.model, params, batch, speed_weight=5.0)) > spacing_only
+    assert main([*args, "--speed-weight", "-1"]) == 2
 
 
 def test_subset_keeps_the_matching_drivers_or_the_others(tmp_path, synthetic_csv) -> None:

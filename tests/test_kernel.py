@@ -211,19 +211,28 @@ def test_rollout_starts_from_the_given_state(small_model: CarFollower) -> None:
 
 
 @pytest.mark.parametrize(
-    ("kind", "loss", "handover", "lag", "head"),
+    ("kind", "loss", "handover", "lag", "head", "speed_weight"),
     [
-        ("lstm_idm", "spacing_mse", 0.0, 0.0, "idm+k_dv"),
-        ("lstm_idm", "spacing_mse", 1.0, 0.0, "idm+k_dv"),
-        ("lstm_idm", "spacing_mse", 0.0, 1.5, "idm+k_dv"),
-        ("lstm_idm", "spacing_mse", 0.0, 1.5, "idm"),  # the lag's gain is not the k_dv flag
-        ("lstm_idm", "spacing_mse", 1.0, 0.0, "idm+k_dv+lag"),  # each driver's lag, adapted
-        ("lstm_idm", "spacing_mse", 0.0, 0.0, "idm+lag"),
-        ("lstm", "spacing_rmse", 0.0, 0.0, "idm+k_dv"),
+        ("lstm_idm", "spacing_mse", 0.0, 0.0, "idm+k_dv", 0.0),
+        ("lstm_idm", "spacing_mse", 1.0, 0.0, "idm+k_dv", 0.0),
+        ("lstm_idm", "spacing_mse", 0.0, 1.5, "idm+k_dv", 0.0),
+        ("lstm_idm", "spacing_mse", 0.0, 1.5, "idm", 0.0),  # the lag's gain is not the k_dv flag
+        ("lstm_idm", "spacing_mse", 1.0, 0.0, "idm+k_dv+lag", 0.0),  # each driver's lag, adapted
+        ("lstm_idm", "spacing_mse", 0.0, 0.0, "idm+lag", 0.0),
+        ("lstm", "spacing_rmse", 0.0, 0.0, "idm+k_dv", 0.0),
+        # the speed term, the collided event's frozen speed included
+        ("lstm_idm", "spacing_mse", 1.0, 0.0, "idm+k_dv+lag", 4.0),
+        ("lstm", "spacing_rmse", 0.0, 0.0, "idm+k_dv", 2.0),
     ],
 )
 def test_compiled_gradient_matches_autograd(
-    kind: str, loss: str, handover: float, lag: float, head: str, synthetic_events
+    kind: str,
+    loss: str,
+    handover: float,
+    lag: float,
+    head: str,
+    speed_weight: float,
+    synthetic_events,
 ) -> None:
     torch.manual_seed(2)
     model = CarFollower(_config(kind, handover, lag, head))
@@ -234,10 +243,12 @@ def test_compiled_gradient_matches_autograd(
     params = {n: p.detach().clone().requires_grad_() for n, p in model.named_parameters()}
     with torch.no_grad():
         assert model.torch_net(params).rollout(batch).collided[-1]  # the collision's rule too
-    ref_loss = support_loss(model, params, batch, loss)
+    ref_loss = support_loss(model, params, batch, loss, speed_weight)
     ref = torch.autograd.grad(ref_loss, list(params.values()))
     names = list(params)
-    value, grads = compiled_loss_and_grads(model, params, batch.numpy(), loss, names)
+    value, grads = compiled_loss_and_grads(
+        model, params, batch.numpy(), loss, names, speed_weight=speed_weight
+    )
     assert value == pytest.approx(float(ref_loss.detach()), rel=LOSS_RTOL)
     for name, got, g in zip(names, grads, ref, strict=True):
         scale = float(g.abs().max()) + 1e-12

@@ -48,6 +48,11 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         help="refuse a delta whose held-out error exceeds (1 + this) × what is served (0)",
     )
     g.add_argument(
+        "--speed-weight",
+        type=float,
+        help="the inner loss adds this × the speed MSE (m²/s²) to the spacing MSE (0)",
+    )
+    g.add_argument(
         "--learned-lr",
         action=argparse.BooleanOptionalAction,
         help="Meta-SGD per-weight inner rates (on)",
@@ -95,6 +100,7 @@ def _train_config(args: argparse.Namespace, base):
             "scope": args.scope,
             "learned_lr": args.learned_lr,
             "guard_tolerance": args.guard_tolerance,
+            "speed_weight": args.speed_weight,
         }.items()
         if v is not None
     }
