@@ -6,11 +6,12 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from fractions import Fraction
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from scipy.signal import savgol_filter
 
 COLUMNS = (
     "driver_id",
@@ -57,13 +58,70 @@ class Event:
 
 
 def smoothed_accel(speed: np.ndarray, dt: float) -> np.ndarray:
-    """Acceleration from speed by a Savitzky–Golay differentiator (plain differences are noisy)."""
-    n = len(speed)
+    """Acceleration from speed by a Savitzky–Golay differentiator (plain differences are noisy).
+
+    scipy's `savgol_filter(..., deriv=1, mode="interp")` to ~1e-12, but the same bits on every
+    CPU: its least squares run through the BLAS, whose kernel (AVX2, AVX-512) changed the
+    imported data's hash between machines. Here the weights are exact fractions rounded once
+    and the sum runs in a fixed order, one element-wise operation at a time.
+    """
+    x = np.asarray(speed, dtype=np.float64)
+    n = len(x)
     window = round(SAVGOL_WINDOW_S / dt) | 1  # odd
     window = min(window, n if n % 2 else n - 1)
     if window <= SAVGOL_ORDER:
-        return np.gradient(speed, dt) if n > 1 else np.zeros(n)
-    return savgol_filter(speed, window, SAVGOL_ORDER, deriv=1, delta=dt, mode="interp")
+        return np.gradient(x, dt) if n > 1 else np.zeros(n)
+    weights = _savgol_weights(window, SAVGOL_ORDER)  # [window positions, window samples]
+    c = window // 2
+    out = np.empty(n)
+    shifted = [x[k : n - window + 1 + k] for k in range(window)]  # sample k of each window
+    out[c : n - c] = _fixed_order_sum(weights[c], shifted)
+    # the edges (mode "interp"): the first and the last window's own fit, not the centre
+    out[:c] = _fixed_order_sum(weights[:c].T, list(x[:window]))
+    out[n - c :] = _fixed_order_sum(weights[c + 1 :].T, list(x[n - window :]))
+    return out / dt
+
+
+def _fixed_order_sum(weights: np.ndarray, terms: list) -> np.ndarray:
+    """Σ_k weights[k] · terms[k], accumulated k = 0, 1, … (no BLAS, no reordering)."""
+    acc = weights[0] * terms[0]
+    for k in range(1, len(terms)):
+        acc = acc + weights[k] * terms[k]
+    return np.asarray(acc, dtype=np.float64)
+
+
+@lru_cache(maxsize=16)
+def _savgol_weights(window: int, order: int) -> np.ndarray:
+    """[window, window]: row j weighs a window's samples into the slope (per sample) at
+    position j of their least-squares polynomial of degree `order`; solved in exact rational
+    arithmetic, each weight rounded to float64 once."""
+    c, zero = window // 2, Fraction(0)
+    xs = [Fraction(k - c) for k in range(window)]
+    design = [[xk**m for m in range(order + 1)] for xk in xs]  # [window, order + 1]
+    # [normal | designᵀ], normal = designᵀ design; Gauss–Jordan leaves normal⁻¹ designᵀ on the right
+    aug: list[list[Fraction]] = [
+        [sum((row[i] * row[j] for row in design), zero) for j in range(order + 1)]
+        + [design[k][i] for k in range(window)]
+        for i in range(order + 1)
+    ]
+    for i in range(order + 1):
+        pivot = next(r for r in range(i, order + 1) if aug[r][i] != 0)
+        aug[i], aug[pivot] = aug[pivot], aug[i]
+        aug[i] = [v / aug[i][i] for v in aug[i]]
+        for r in range(order + 1):
+            if r != i and aug[r][i] != 0:
+                aug[r] = [u - aug[r][i] * w for u, w in zip(aug[r], aug[i], strict=True)]
+    coef = [row[order + 1 :] for row in aug]  # [order + 1, window]: the fit's coefficients
+    # d/dx of Σ_m β_m x^m at each position: Σ_m m x^(m-1) β_m
+    return np.array(
+        [
+            [
+                float(sum((m * xj ** (m - 1) * coef[m][k] for m in range(1, order + 1)), zero))
+                for k in range(window)
+            ]
+            for xj in xs
+        ]
+    )
 
 
 def validate_event(event: Event, *, source: str = "events") -> None:

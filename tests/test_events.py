@@ -53,6 +53,48 @@ def test_smoothing_differentiator_tames_noise() -> None:
     assert smooth_err < raw_err / 2
 
 
+SAVGOL_RTOL = 1e-10  # of the largest |a|: exact weights against scipy's least squares
+# smoothed_accel of 20 + (7k mod 13) / 4 m/s (k < 400, exact in float64) at 10 Hz, as float64
+# bytes: IEEE arithmetic in a fixed order gives these bits on every CPU (scipy's did not)
+ACCEL_DIGEST = "4126d2da8b550c4bd81d353c70a97582b07db83ecaf3e19169553f23202d3bc8"
+
+
+@pytest.mark.parametrize("n", [3, 4, 5, 10, 11, 12, 13, 151, 1000])
+@pytest.mark.parametrize("dt", [0.1, 0.04])
+def test_smoothed_accel_is_scipys_savitzky_golay(n: int, dt: float) -> None:
+    from scipy.signal import savgol_filter
+
+    speed = 20 + np.cumsum(np.random.default_rng(n).normal(size=n)) * 0.1
+    window = min(round(1.1 / dt) | 1, n if n % 2 else n - 1)
+    ref = (
+        savgol_filter(speed, window, 2, deriv=1, delta=dt, mode="interp")
+        if window > 2
+        else np.gradient(speed, dt)
+    )
+    got = smoothed_accel(speed, dt)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=SAVGOL_RTOL * np.abs(ref).max())
+
+
+def test_smoothed_accel_has_the_same_bits_on_every_cpu() -> None:
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    k = np.arange(400)
+    got = smoothed_accel(20.0 + (k * 7 % 13) / 4.0, 0.1)
+    assert hashlib.sha256(got.tobytes()).hexdigest() == ACCEL_DIGEST
+    # another BLAS kernel in another process (AVX2's where this CPU has AVX-512): no change
+    code = (
+        "import hashlib, numpy as np; from metafollower.events import smoothed_accel; "
+        "k = np.arange(400); a = smoothed_accel(20.0 + (k * 7 % 13) / 4.0, 0.1); "
+        "print(hashlib.sha256(a.tobytes()).hexdigest())"
+    )
+    env = {**os.environ, "OPENBLAS_CORETYPE": "Haswell"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == ACCEL_DIGEST, out.stderr
+
+
 @pytest.mark.parametrize(
     ("mutate", "message"),
     [
