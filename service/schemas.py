@@ -332,6 +332,12 @@ class RetrainIn(_Body):
     learned_lag: bool | None = Field(
         default=None, description="each driver's own lag, adapted with v0, T, s0 (not with lag)"
     )
+    speed_weight: float | None = Field(
+        default=None,
+        ge=0.0,
+        le=1000.0,
+        description="the inner loss adds this × the speed MSE (m²/s²) to the spacing MSE (0)",
+    )
 
 
 class ActivationOut(BaseModel):
