@@ -139,7 +139,10 @@ class Adapter:
         net = copy.deepcopy(self.model)  # adapt() swaps weights inside the module: a private copy
         fast, losses = adapt(net, self.start, support, config, inner_lrs=self.rates)
         after = _loss(net, fast, support)
-        before = losses[0] if losses else after
+        # both the support's spacing MSE: the inner loss's first value is that, unless it
+        # carries a speed term
+        spacing_only = losses and config.speed_weight == 0
+        before = losses[0] if spacing_only else _loss(net, self.start, support)
         baseline = current if current is not None else self.start
         served = "its previous delta" if current is not None else "the population model"
         val_before = val_after = None

@@ -103,6 +103,25 @@ def test_the_adapter_runs_its_own_k_unless_told_and_records_what_it_did(
     assert record.model_dump() == default.model_dump()  # the tensors are not part of it
 
 
+def test_the_adapters_support_losses_are_spacing_mse_with_a_speed_term_too(
+    small_model: CarFollower, synthetic_events
+) -> None:
+    from metafollower.personalize import Adapter, adaptation_batch, start_of
+
+    events = next(iter(group_by_driver(synthetic_events).values()))
+    plain, speed = AdaptConfig(steps=2, lr=1e-3), AdaptConfig(steps=2, lr=1e-3, speed_weight=25.0)
+    support = adaptation_batch(events, small_model.config, plain)
+    start = start_of(small_model)
+    spacing = float(support_loss(small_model, start, support))
+    for config in (plain, speed):
+        outcome = Adapter(small_model, start, config).personalize(events)
+        assert abs(outcome.support_loss_before - spacing) <= REL_TOL * spacing
+    # the speed term changes the steps, so what they reach
+    a = Adapter(small_model, start, plain).personalize(events).delta["b_head"]
+    b = Adapter(small_model, start, speed).personalize(events).delta["b_head"]
+    assert not torch.allclose(a, b)
+
+
 def test_the_adapter_refuses_events_it_cannot_adapt_on(
     small_model: CarFollower, synthetic_events
 ) -> None:
