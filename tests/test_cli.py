@@ -1,5 +1,6 @@
 import json
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -161,6 +162,27 @@ def test_synthetic_drivers_join_meta_training_only(tmp_path, synthetic_csv) -> N
     assert len(training["synthetic_drivers"]) == 3
     assert set(training["synthetic_drivers"]).isdisjoint(training["meta_validation_drivers"])
     assert load_artifact(out).manifest.data.drivers == 6  # the data summary: the real drivers
+
+
+def test_synthetic_drivers_can_respond_through_their_own_lags(tmp_path, synthetic_csv) -> None:
+    from trainer.training import TrainConfig, synthetic_drivers
+
+    real = read_events(synthetic_csv)
+    config = TrainConfig(synthetic_drivers=3, synthetic_events=5)
+    plain = synthetic_drivers(config, real, seed=1)
+    lagged = synthetic_drivers(replace(config, synthetic_lags=(0.5, 1.5)), real, seed=1)
+    none = synthetic_drivers(replace(config, synthetic_lags=(0.0, 0.0)), real, seed=1)
+    assert sorted(plain) == sorted(lagged)
+    for d in plain:  # the same leaders and parameters; a lag changes only the response
+        np.testing.assert_array_equal(plain[d][0].leader_speed, lagged[d][0].leader_speed)
+        np.testing.assert_array_equal(plain[d][0].follower_speed, none[d][0].follower_speed)
+        assert not np.array_equal(plain[d][0].follower_speed, lagged[d][0].follower_speed)
+    with pytest.raises(ValueError, match="synthetic_lags"):
+        TrainConfig(synthetic_lags=(1.5, 0.5))
+    out = tmp_path / "artifact"
+    args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
+    assert main([*args, "--synthetic-drivers", "2", "--synthetic-lags", "0.2", "1.5"]) == 0
+    assert load_artifact(out).manifest.training["config"]["synthetic_lags"] == [0.2, 1.5]
 
 
 def test_lag_option_reaches_the_served_network(tmp_path, synthetic_csv) -> None:

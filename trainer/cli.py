@@ -84,6 +84,13 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         type=int,
         help="synthetic IDM drivers (T 0.8–2.5 s) added to the meta-train drivers (0)",
     )
+    g.add_argument(
+        "--synthetic-lags",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        help="each synthetic driver responds through its own acceleration lag from LO–HI s (none)",
+    )
 
 
 def _train_config(args: argparse.Namespace, base):
@@ -116,6 +123,7 @@ def _train_config(args: argparse.Namespace, base):
         "scratch_iters": args.scratch_iters,
         "finetune_steps": args.finetune_steps,
         "synthetic_drivers": args.synthetic_drivers,
+        "synthetic_lags": tuple(args.synthetic_lags) if args.synthetic_lags else None,
         "lag": args.lag,
         "learned_lag": args.learned_lag,
         "lag_rate_scale": args.lag_rate_scale,

@@ -110,6 +110,9 @@ class TrainConfig:
     synthetic_drivers: int = 0
     synthetic_events: int = 40  # per synthetic driver, 15 s each
     synthetic_time_gap: tuple[float, float] = (0.8, 2.5)  # s: the range their T is drawn from
+    # s: each synthetic driver's acceleration lag drawn from this range, as real cars and people
+    # respond with a delay (`generate(lags=…)`); None: they respond at once
+    synthetic_lags: tuple[float, float] | None = None
     finetune_steps: int = 20  # baselines: Adam steps on the support events
     finetune_lr: float = 1e-3
     scratch_iters: int = 150  # "LSTM, no pre-train": Adam steps from a random init
@@ -118,6 +121,9 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.learned_lag and self.lag > 0:
             raise ValueError("a fixed lag and each driver's own (learned_lag): one or the other")
+        lags = self.synthetic_lags
+        if lags is not None and not (len(lags) == 2 and 0 <= lags[0] <= lags[1]):
+            raise ValueError("synthetic_lags is a range (low, high) of lags ≥ 0 s")
         if self.lag_rate_scale <= 0:
             raise ValueError("lag_rate_scale must be positive")
         if self.lag_rate_scale != 1.0 and not (self.learned_lag and self.adapt.learned_lr):
@@ -854,7 +860,11 @@ def synthetic_drivers(
     lo, hi = config.synthetic_time_gap
     ranges = IDENTIFICATION_RANGES | {"T": (float(lo), float(hi))}
     params = identification_drivers(n, seed=seed + 104_729, ranges=ranges)
-    events = generate(params=params, events_per_driver=config.synthetic_events,
+    lags = None
+    if config.synthetic_lags is not None:  # its own stream: the parameters stay as without lags
+        rng = np.random.default_rng([seed + 104_729, 11])
+        lags = [float(x) for x in rng.uniform(*config.synthetic_lags, n)]
+    events = generate(params=params, lags=lags, events_per_driver=config.synthetic_events,
                       seconds=samples * dt, dt=dt, seed=seed + 104_729, prefix="synth")  # fmt: skip
     return group_by_driver(events)
 
