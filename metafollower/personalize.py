@@ -141,8 +141,10 @@ class Adapter:
         after = _loss(net, fast, support)
         # both the support's spacing MSE: the inner loss's first value is that, unless it
         # carries a speed term
-        spacing_only = losses and config.speed_weight == 0
-        before = losses[0] if spacing_only else _loss(net, self.start, support)
+        if not losses:
+            before = after
+        else:
+            before = losses[0] if config.speed_weight == 0 else _loss(net, self.start, support)
         baseline = current if current is not None else self.start
         served = "its previous delta" if current is not None else "the population model"
         val_before = val_after = None

@@ -46,6 +46,11 @@ def identification_drivers(
     ]
 
 
+def draw_lags(n: int, span: tuple[float, float], *, seed: int | list[int]) -> list[float]:
+    """n acceleration lags (s) drawn uniformly from span, on a stream of their own."""
+    return [float(x) for x in np.random.default_rng(seed).uniform(*span, n)]
+
+
 def sample_driver(rng: np.random.Generator) -> IDMParams:
     values = {}
     for name in IDM_PARAM_NAMES:

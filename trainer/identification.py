@@ -18,7 +18,7 @@ from metafollower.events import group_by_driver
 from metafollower.idm import equilibrium_gap
 from metafollower.inference import Weights, settle
 from metafollower.model import static_params
-from metafollower.synthetic import generate, identification_drivers
+from metafollower.synthetic import draw_lags, generate, identification_drivers
 from trainer.training import TrainConfig, train_network
 
 
@@ -130,10 +130,7 @@ def run_identification(
 
 def _lags(config: IdentificationConfig, n: int, *, seed: int) -> list[float] | None:
     """n lags drawn uniformly from config.lags (seeded apart from the IDM parameters)."""
-    if config.lags is None:
-        return None
-    rng = np.random.default_rng([seed, 7])
-    return [float(x) for x in rng.uniform(*config.lags, n)]
+    return None if config.lags is None else draw_lags(n, config.lags, seed=[seed, 7])
 
 
 def _lag_summary(rows: list[DriverIdentification]) -> dict[str, float] | None:

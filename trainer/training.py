@@ -851,7 +851,12 @@ def synthetic_drivers(
 ) -> dict[str, list[Event]]:
     """`config.synthetic_drivers` seeded synthetic IDM drivers at the real events' dt and
     length, named synth…@idm so that no real driver id can clash."""
-    from metafollower.synthetic import IDENTIFICATION_RANGES, generate, identification_drivers
+    from metafollower.synthetic import (
+        IDENTIFICATION_RANGES,
+        draw_lags,
+        generate,
+        identification_drivers,
+    )
 
     n = config.synthetic_drivers
     if n <= 0:
@@ -862,8 +867,7 @@ def synthetic_drivers(
     params = identification_drivers(n, seed=seed + 104_729, ranges=ranges)
     lags = None
     if config.synthetic_lags is not None:  # its own stream: the parameters stay as without lags
-        rng = np.random.default_rng([seed + 104_729, 11])
-        lags = [float(x) for x in rng.uniform(*config.synthetic_lags, n)]
+        lags = draw_lags(n, config.synthetic_lags, seed=[seed + 104_729, 11])
     events = generate(params=params, lags=lags, events_per_driver=config.synthetic_events,
                       seconds=samples * dt, dt=dt, seed=seed + 104_729, prefix="synth")  # fmt: skip
     return group_by_driver(events)
