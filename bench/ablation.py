@@ -54,7 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="test-time only: NAME:field=JSON,... overrides of the trained AdaptConfig "
         '(rates="start" ignores the learned rates; lag_rate=X multiplies a learned lag\'s '
         'learned rate by X; lag_search="speed" or "spacing" then sets the learned lag to the '
-        "grid value whose support rollout fits that best); one extra personalised row each",
+        "grid value whose support rollout fits that best; oracle=true adapts on the query events "
+        "themselves, all of them, none held out, and scores the delta unguarded: the most that "
+        "subspace and those steps can fit, a ceiling, not a result); one extra personalised row "
+        "each",
     )
     p.add_argument(
         "--test-order",
@@ -78,7 +81,7 @@ def main() -> None:
     over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in args.adapt)}
     tc = replace(tc, adapt=replace(tc.adapt, **over))
     specs = [_variant(spec, tc.adapt) for spec in args.variant]
-    for name, (_, learned, lag_rate, search) in specs:  # refused before any data is read
+    for name, (_, learned, lag_rate, search, _) in specs:  # refused before any data is read
         if lag_rate != 1.0 and not (learned and tc.learned_lag and tc.adapt.learned_lr):
             p.error(f"--variant {name}: lag_rate scales a learned lag's learned rate")
         if search is not None and (search not in LAG_FITS or not tc.learned_lag):
@@ -102,9 +105,13 @@ def main() -> None:
     model, start = adapter.model, adapter.start
     variants: dict[str, Adapter] = {}
     searches: dict[str, str] = {}
-    for name, (config, learned, lag_rate, search) in specs:  # the start, another inner loop
+    oracles: set[str] = set()
+    for name, (config, learned, lag_rate, search, oracle) in specs:  # another inner loop
         if search is not None:
             searches[name] = search
+        if oracle:
+            oracles.add(name)
+            config = replace(config, validation_share=0.0, max_events=ORACLE_EVENTS)
         rates = trained.inner_lrs if learned else None
         if rates is not None and lag_rate != 1.0:
             rates = dict(rates, b_head=rates["b_head"].clone())
@@ -132,6 +139,11 @@ def main() -> None:
             at_bound.append(steps_at_bounds(model, outcome.params, Batch.from_events(query)))
             own[evs[0].driver_id] = static_params(model, outcome.params)
         for name, varied in variants.items():
+            if name in oracles:
+                rows[f"personalised[{name}]"].append(
+                    score(apply_delta(start, varied.personalize(query).delta))
+                )
+                continue
             params = varied.personalize(support).params
             if name in searches:
                 batch = adaptation_batch(support, model.config, varied.config)
@@ -163,21 +175,23 @@ def main() -> None:
     }))  # fmt: skip
 
 
-Variant = tuple[AdaptConfig, bool, float, str | None]
+Variant = tuple[AdaptConfig, bool, float, str | None, bool]
+ORACLE_EVENTS = 10_000  # an oracle variant's inner loop reads every query window
 
 
 def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
     """'NAME:k=v,k=v' -> (NAME, (the trained config with those fields, use learned rates,
-    the learned lag's rate factor, the lag search's fit or None))."""
+    the learned lag's rate factor, the lag search's fit or None, adapt on the query))."""
     name, _, body = spec.partition(":")
     over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in body.split(",") if a)}
     learned = over.pop("rates", "learned") != "start"
     lag_rate = float(over.pop("lag_rate", 1.0))
     search = over.pop("lag_search", None)
+    oracle = bool(over.pop("oracle", False))
     config = replace(base, **over)
     if not learned:
         config = replace(config, learned_lr=False)
-    return name, (config, learned, lag_rate, search)
+    return name, (config, learned, lag_rate, search, oracle)
 
 
 # A diagnostic, not the service's recipe: after the inner loop, the learned lag set to the value

@@ -10,13 +10,21 @@ def test_repeated_set_options_all_apply() -> None:
 
 
 def test_a_variant_can_scale_the_learned_lags_rate() -> None:
-    name, (config, learned, lag_rate, search) = _variant("fast:lag_rate=10,steps=3", AdaptConfig())
+    name, (config, learned, lag_rate, search, oracle) = _variant(
+        "fast:lag_rate=10,steps=3", AdaptConfig()
+    )
     assert (name, config.steps, learned, lag_rate, search) == ("fast", 3, True, 10.0, None)
-    _, (config, learned, lag_rate, _) = _variant(
+    assert not oracle
+    _, (config, learned, lag_rate, _, _) = _variant(
         'plain:rates="start"', AdaptConfig(learned_lr=True)
     )
     assert not learned and not config.learned_lr and lag_rate == 1.0
     assert _variant('s:lag_search="speed"', AdaptConfig())[1][3] == "speed"
+
+
+def test_an_oracle_variant_is_flagged_and_keeps_its_other_fields() -> None:
+    name, (config, _, _, _, oracle) = _variant("orc:oracle=true,steps=50", AdaptConfig())
+    assert (name, oracle, config.steps) == ("orc", True, 50)
 
 
 def test_a_lag_rate_variant_without_a_learned_lag_is_refused_at_once(monkeypatch) -> None:
