@@ -56,8 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
         'learned rate by X; lag_search="speed" or "spacing" then sets the learned lag to the '
         "grid value whose support rollout fits that best; oracle=true adapts on the query events "
         "themselves, all of them, none held out, and scores the delta unguarded: the most that "
-        "subspace and those steps can fit, a ceiling, not a result); one extra personalised row "
-        "each",
+        "subspace and those steps can fit, a ceiling, not a result; rolling=K splits each query "
+        "into K chronological chunks and predicts chunk k after adapting on the support and "
+        "chunks before k, as a service re-adapting on a driver's new events would); one extra "
+        "personalised row each",
     )
     p.add_argument(
         "--test-order",
@@ -106,12 +108,15 @@ def main() -> None:
     variants: dict[str, Adapter] = {}
     searches: dict[str, str] = {}
     oracles: set[str] = set()
-    for name, (config, learned, lag_rate, search, oracle) in specs:  # another inner loop
+    rolling: dict[str, int] = {}
+    for name, (config, learned, lag_rate, search, mode) in specs:  # another inner loop
         if search is not None:
             searches[name] = search
-        if oracle:
+        if mode == "oracle":
             oracles.add(name)
             config = replace(config, validation_share=0.0, max_events=ORACLE_EVENTS)
+        elif mode:
+            rolling[name] = int(mode)
         rates = trained.inner_lrs if learned else None
         if rates is not None and lag_rate != 1.0:
             rates = dict(rates, b_head=rates["b_head"].clone())
@@ -131,6 +136,17 @@ def main() -> None:
         def score(params: dict[str, torch.Tensor], q: Batch = q) -> float:
             return float(spacing_mse(model.compiled_net(to_numpy(params)).rollout(q), q).mean())
 
+        def rolled(adapter: Adapter, chunks: int, support=support, query=query) -> float:
+            """The query's mean error, each chunk predicted from everything before it."""
+            total = 0.0
+            for part in np.array_split(np.arange(len(query)), chunks):
+                if len(part) == 0:
+                    continue
+                history = support + query[: part[0]]
+                chunk = Batch.from_events([query[i] for i in part]).numpy()
+                total += score(adapter.personalize(history).params, chunk) * len(part)
+            return total / len(query)
+
         outcome = adapter.personalize(support)
         rows["start"].append(score(start))
         rows["personalised"].append(score(outcome.params))
@@ -139,6 +155,9 @@ def main() -> None:
             at_bound.append(steps_at_bounds(model, outcome.params, Batch.from_events(query)))
             own[evs[0].driver_id] = static_params(model, outcome.params)
         for name, varied in variants.items():
+            if name in rolling:
+                rows[f"personalised[{name}]"].append(rolled(varied, rolling[name]))
+                continue
             if name in oracles:
                 rows[f"personalised[{name}]"].append(
                     score(apply_delta(start, varied.personalize(query).delta))
@@ -175,23 +194,27 @@ def main() -> None:
     }))  # fmt: skip
 
 
-Variant = tuple[AdaptConfig, bool, float, str | None, bool]
+# the last entry: None, "oracle" (adapt on the query itself) or K (re-adapt over K chunks)
+Variant = tuple[AdaptConfig, bool, float, str | None, str | int | None]
 ORACLE_EVENTS = 10_000  # an oracle variant's inner loop reads every query window
 
 
 def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
     """'NAME:k=v,k=v' -> (NAME, (the trained config with those fields, use learned rates,
-    the learned lag's rate factor, the lag search's fit or None, adapt on the query))."""
+    the learned lag's rate factor, the lag search's fit or None, the oracle or rolling mode))."""
     name, _, body = spec.partition(":")
     over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in body.split(",") if a)}
     learned = over.pop("rates", "learned") != "start"
     lag_rate = float(over.pop("lag_rate", 1.0))
     search = over.pop("lag_search", None)
-    oracle = bool(over.pop("oracle", False))
+    oracle, chunks = bool(over.pop("oracle", False)), over.pop("rolling", None)
+    if oracle and chunks is not None:
+        raise ValueError(f"variant {name}: oracle or rolling, not both")
+    mode = "oracle" if oracle else (int(chunks) if chunks is not None else None)
     config = replace(base, **over)
     if not learned:
         config = replace(config, learned_lr=False)
-    return name, (config, learned, lag_rate, search, oracle)
+    return name, (config, learned, lag_rate, search, mode)
 
 
 # A diagnostic, not the service's recipe: after the inner loop, the learned lag set to the value

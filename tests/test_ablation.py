@@ -14,7 +14,7 @@ def test_a_variant_can_scale_the_learned_lags_rate() -> None:
         "fast:lag_rate=10,steps=3", AdaptConfig()
     )
     assert (name, config.steps, learned, lag_rate, search) == ("fast", 3, True, 10.0, None)
-    assert not oracle
+    assert oracle is None
     _, (config, learned, lag_rate, _, _) = _variant(
         'plain:rates="start"', AdaptConfig(learned_lr=True)
     )
@@ -23,8 +23,11 @@ def test_a_variant_can_scale_the_learned_lags_rate() -> None:
 
 
 def test_an_oracle_variant_is_flagged_and_keeps_its_other_fields() -> None:
-    name, (config, _, _, _, oracle) = _variant("orc:oracle=true,steps=50", AdaptConfig())
-    assert (name, oracle, config.steps) == ("orc", True, 50)
+    name, (config, _, _, _, mode) = _variant("orc:oracle=true,steps=50", AdaptConfig())
+    assert (name, mode, config.steps) == ("orc", "oracle", 50)
+    assert _variant("roll:rolling=4", AdaptConfig())[1][4] == 4
+    with pytest.raises(ValueError, match="not both"):
+        _variant("x:oracle=true,rolling=4", AdaptConfig())
 
 
 def test_a_lag_rate_variant_without_a_learned_lag_is_refused_at_once(monkeypatch) -> None:
