@@ -26,6 +26,7 @@ def test_an_oracle_variant_is_flagged_and_keeps_its_other_fields() -> None:
     name, (config, _, _, _, mode) = _variant("orc:oracle=true,steps=50", AdaptConfig())
     assert (name, mode, config.steps) == ("orc", "oracle", 50)
     assert _variant("roll:rolling=4", AdaptConfig())[1][4] == 4
+    assert _variant("cross:crossfit=4", AdaptConfig())[1][4] == ("crossfit", 4)
     with pytest.raises(ValueError, match="not both"):
         _variant("x:oracle=true,rolling=4", AdaptConfig())
 
