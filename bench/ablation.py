@@ -58,7 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
         "themselves, all of them, none held out, and scores the delta unguarded: the most that "
         "subspace and those steps can fit, a ceiling, not a result; rolling=K splits each query "
         "into K chronological chunks and predicts chunk k after adapting on the support and "
-        "chunks before k, as a service re-adapting on a driver's new events would; crossfit=K "
+        "chunks before k, as a service re-adapting on a driver's new events would (unguarded=true: "
+        "each chunk's delta served unguarded); crossfit=K "
         "predicts each of K query chunks after adapting, as the oracle does, on the other chunks: "
         "the oracle's fit out of sample); one extra personalised row each",
     )
@@ -109,17 +110,18 @@ def main() -> None:
     variants: dict[str, Adapter] = {}
     searches: dict[str, str] = {}
     oracles: set[str] = set()
-    rolling: dict[str, int] = {}
+    rolling: dict[str, tuple[str, int]] = {}  # name -> (how, chunks)
     for name, (config, learned, lag_rate, search, mode) in specs:  # another inner loop
         if search is not None:
             searches[name] = search
-        if mode == "oracle" or isinstance(mode, tuple):  # on the query, none held out
+        crossfit = isinstance(mode, tuple) and mode[0] == "crossfit"
+        if mode == "oracle" or crossfit:  # on the query, none held out
             oracles.add(name)
             config = replace(config, validation_share=0.0, max_events=ORACLE_EVENTS)
         if isinstance(mode, tuple):
-            rolling[name] = mode[1]
-        elif isinstance(mode, int):
             rolling[name] = mode
+        elif isinstance(mode, int):
+            rolling[name] = ("rolling", mode)
         rates = trained.inner_lrs if learned else None
         if rates is not None and lag_rate != 1.0:
             rates = dict(rates, b_head=rates["b_head"].clone())
@@ -139,19 +141,20 @@ def main() -> None:
         def score(params: dict[str, torch.Tensor], q: Batch = q) -> float:
             return float(spacing_mse(model.compiled_net(to_numpy(params)).rollout(q), q).mean())
 
-        def rolled(
-            adapter: Adapter, chunks: int, cross: bool, support=support, query=query
-        ) -> float:
-            """The query's mean error, each chunk predicted from everything before it, or
-            (cross) from the query's other chunks, unguarded."""
+        def rolled(adapter: Adapter, how: str, chunks: int, support=support, query=query) -> float:
+            """The query's mean error, each chunk predicted from everything before it
+            (guarded, or "unguarded"), or ("crossfit") from the query's other chunks."""
             total = 0.0
             for part in np.array_split(np.arange(len(query)), chunks):
                 if len(part) == 0:
                     continue
                 chunk = Batch.from_events([query[i] for i in part]).numpy()
-                if cross:
+                if how == "crossfit":
                     rest = [e for i, e in enumerate(query) if not part[0] <= i <= part[-1]]
                     params = apply_delta(start, adapter.personalize(rest).delta)
+                elif how == "unguarded":
+                    history = support + query[: part[0]]
+                    params = apply_delta(start, adapter.personalize(history).delta)
                 else:
                     params = adapter.personalize(support + query[: part[0]]).params
                 total += score(params, chunk) * len(part)
@@ -166,8 +169,7 @@ def main() -> None:
             own[evs[0].driver_id] = static_params(model, outcome.params)
         for name, varied in variants.items():
             if name in rolling:
-                cross = name in oracles
-                rows[f"personalised[{name}]"].append(rolled(varied, rolling[name], cross))
+                rows[f"personalised[{name}]"].append(rolled(varied, *rolling[name]))
                 continue
             if name in oracles:
                 rows[f"personalised[{name}]"].append(
@@ -205,8 +207,9 @@ def main() -> None:
     }))  # fmt: skip
 
 
-# the last entry: None, "oracle" (adapt on the query itself), K (re-adapt over K chunks) or
-# ("crossfit", K) (each of K chunks from the others)
+# the last entry: None, "oracle" (adapt on the query itself), K (re-adapt over K chunks),
+# ("unguarded", K) (the same, each delta served unguarded) or ("crossfit", K) (each of K chunks
+# from the others)
 Mode = str | int | tuple[str, int] | None
 Variant = tuple[AdaptConfig, bool, float, str | None, Mode]
 ORACLE_EVENTS = 10_000  # an oracle variant's inner loop reads every query window
@@ -221,12 +224,14 @@ def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
     lag_rate = float(over.pop("lag_rate", 1.0))
     search = over.pop("lag_search", None)
     oracle, chunks = bool(over.pop("oracle", False)), over.pop("rolling", None)
-    cross = over.pop("crossfit", None)
+    cross, free = over.pop("crossfit", None), bool(over.pop("unguarded", False))
     if oracle + (chunks is not None) + (cross is not None) > 1:
         raise ValueError(f"variant {name}: one of oracle, rolling, crossfit, not both")
+    if free and chunks is None:
+        raise ValueError(f"variant {name}: unguarded goes with rolling")
     mode: Mode = "oracle" if oracle else None
     if chunks is not None:
-        mode = int(chunks)
+        mode = ("unguarded", int(chunks)) if free else int(chunks)
     elif cross is not None:
         mode = ("crossfit", int(cross))
     config = replace(base, **over)

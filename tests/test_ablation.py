@@ -27,6 +27,9 @@ def test_an_oracle_variant_is_flagged_and_keeps_its_other_fields() -> None:
     assert (name, mode, config.steps) == ("orc", "oracle", 50)
     assert _variant("roll:rolling=4", AdaptConfig())[1][4] == 4
     assert _variant("cross:crossfit=4", AdaptConfig())[1][4] == ("crossfit", 4)
+    assert _variant("free:rolling=8,unguarded=true", AdaptConfig())[1][4] == ("unguarded", 8)
+    with pytest.raises(ValueError, match="goes with rolling"):
+        _variant("x:unguarded=true", AdaptConfig())
     with pytest.raises(ValueError, match="not both"):
         _variant("x:oracle=true,rolling=4", AdaptConfig())
 
