@@ -150,13 +150,12 @@ def main() -> None:
                     continue
                 chunk = Batch.from_events([query[i] for i in part]).numpy()
                 if how == "crossfit":
-                    rest = [e for i, e in enumerate(query) if not part[0] <= i <= part[-1]]
-                    params = apply_delta(start, adapter.personalize(rest).delta)
-                elif how == "unguarded":
-                    history = support + query[: part[0]]
-                    params = apply_delta(start, adapter.personalize(history).delta)
+                    events = [e for i, e in enumerate(query) if not part[0] <= i <= part[-1]]
                 else:
-                    params = adapter.personalize(support + query[: part[0]]).params
+                    events = support + query[: part[0]]
+                outcome = adapter.personalize(events)
+                guarded = how == "rolling"
+                params = outcome.params if guarded else apply_delta(start, outcome.delta)
                 total += score(params, chunk) * len(part)
             return total / len(query)
 
