@@ -12,13 +12,14 @@ import argparse
 import json
 import time
 from dataclasses import replace
+from typing import Literal, NamedTuple
 
 import numpy as np
 import torch
 
 from metafollower.adapt import AdaptConfig, apply_delta
 from metafollower.backend import to_numpy
-from metafollower.events import group_by_driver, read_events
+from metafollower.events import Event, group_by_driver, read_events
 from metafollower.idm import unsquash
 from metafollower.model import LEARNED_LAG, CarFollower, static_params
 from metafollower.personalize import Adapter, adaptation_batch
@@ -58,10 +59,12 @@ def build_parser() -> argparse.ArgumentParser:
         "themselves, all of them, none held out, and scores the delta unguarded: the most that "
         "subspace and those steps can fit, a ceiling, not a result; rolling=K splits each query "
         "into K chronological chunks and predicts chunk k after adapting on the support and "
-        "chunks before k, as a service re-adapting on a driver's new events would (unguarded=true: "
-        "each chunk's delta served unguarded); crossfit=K "
+        "chunks before k, as a service re-adapting on a driver's new events would; crossfit=K "
         "predicts each of K query chunks after adapting, as the oracle does, on the other chunks: "
-        "the oracle's fit out of sample); one extra personalised row each",
+        "the oracle's fit out of sample; how a delta is served, on the support or in rolling: "
+        "unguarded=true serves it whatever the guard says, refit=true refits on every event, "
+        "none held out, once the guard has accepted the delta fitted without the held-out ones); "
+        "one extra personalised row each",
     )
     p.add_argument(
         "--test-order",
@@ -85,7 +88,7 @@ def main() -> None:
     over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in args.adapt)}
     tc = replace(tc, adapt=replace(tc.adapt, **over))
     specs = [_variant(spec, tc.adapt) for spec in args.variant]
-    for name, (_, learned, lag_rate, search, _) in specs:  # refused before any data is read
+    for name, (_, learned, lag_rate, search, _, _) in specs:  # refused before any data is read
         if lag_rate != 1.0 and not (learned and tc.learned_lag and tc.adapt.learned_lr):
             p.error(f"--variant {name}: lag_rate scales a learned lag's learned rate")
         if search is not None and (search not in LAG_FITS or not tc.learned_lag):
@@ -109,19 +112,14 @@ def main() -> None:
     model, start = adapter.model, adapter.start
     variants: dict[str, Adapter] = {}
     searches: dict[str, str] = {}
-    oracles: set[str] = set()
-    rolling: dict[str, tuple[str, int]] = {}  # name -> (how, chunks)
-    for name, (config, learned, lag_rate, search, mode) in specs:  # another inner loop
+    modes: dict[str, Mode] = {}
+    serving: dict[str, Serve] = {}
+    for name, (config, learned, lag_rate, search, mode, serve) in specs:  # another inner loop
         if search is not None:
             searches[name] = search
-        crossfit = isinstance(mode, tuple) and mode[0] == "crossfit"
-        if mode == "oracle" or crossfit:  # on the query, none held out
-            oracles.add(name)
+        modes[name], serving[name] = mode, serve
+        if mode == "oracle" or (isinstance(mode, tuple) and mode[0] == "crossfit"):
             config = replace(config, validation_share=0.0, max_events=ORACLE_EVENTS)
-        if isinstance(mode, tuple):
-            rolling[name] = mode
-        elif isinstance(mode, int):
-            rolling[name] = ("rolling", mode)
         rates = trained.inner_lrs if learned else None
         if rates is not None and lag_rate != 1.0:
             rates = dict(rates, b_head=rates["b_head"].clone())
@@ -141,9 +139,10 @@ def main() -> None:
         def score(params: dict[str, torch.Tensor], q: Batch = q) -> float:
             return float(spacing_mse(model.compiled_net(to_numpy(params)).rollout(q), q).mean())
 
-        def rolled(adapter: Adapter, how: str, chunks: int, support=support, query=query) -> float:
-            """The query's mean error, each chunk predicted from everything before it
-            (guarded, or "unguarded"), or ("crossfit") from the query's other chunks."""
+        def rolled(adapter: Adapter, how: str, chunks: int, serve: Serve, support=support,
+                   query=query) -> float:  # fmt: skip
+            """The query's mean error, each chunk predicted from the support and the chunks
+            before it ("rolling") or, unguarded, from the query's other chunks ("crossfit")."""
             total = 0.0
             for part in np.array_split(np.arange(len(query)), chunks):
                 if len(part) == 0:
@@ -151,11 +150,9 @@ def main() -> None:
                 chunk = Batch.from_events([query[i] for i in part]).numpy()
                 if how == "crossfit":
                     events = [e for i, e in enumerate(query) if not part[0] <= i <= part[-1]]
+                    params = apply_delta(start, adapter.personalize(events).delta)
                 else:
-                    events = support + query[: part[0]]
-                outcome = adapter.personalize(events)
-                guarded = how == "rolling"
-                params = outcome.params if guarded else apply_delta(start, outcome.delta)
+                    params = _served(adapter, support + query[: part[0]], serve)
                 total += score(params, chunk) * len(part)
             return total / len(query)
 
@@ -167,15 +164,16 @@ def main() -> None:
             at_bound.append(steps_at_bounds(model, outcome.params, Batch.from_events(query)))
             own[evs[0].driver_id] = static_params(model, outcome.params)
         for name, varied in variants.items():
-            if name in rolling:
-                rows[f"personalised[{name}]"].append(rolled(varied, *rolling[name]))
+            mode = modes[name]
+            if isinstance(mode, tuple):
+                rows[f"personalised[{name}]"].append(rolled(varied, *mode, serving[name]))
                 continue
-            if name in oracles:
+            if mode == "oracle":
                 rows[f"personalised[{name}]"].append(
                     score(apply_delta(start, varied.personalize(query).delta))
                 )
                 continue
-            params = varied.personalize(support).params
+            params = _served(varied, support, serving[name])
             if name in searches:
                 batch = adaptation_batch(support, model.config, varied.config)
                 params = _searched_lag(model, params, batch, searches[name]) if batch else params
@@ -206,37 +204,65 @@ def main() -> None:
     }))  # fmt: skip
 
 
-# the last entry: None, "oracle" (adapt on the query itself), K (re-adapt over K chunks),
-# ("unguarded", K) (the same, each delta served unguarded) or ("crossfit", K) (each of K chunks
-# from the others)
-Mode = str | int | tuple[str, int] | None
-Variant = tuple[AdaptConfig, bool, float, str | None, Mode]
+# where a variant adapts: None (the support), "oracle" (the query itself, unguarded),
+# ("rolling", K) (each of K query chunks from the support and the chunks before it) or
+# ("crossfit", K) (each of K chunks from the others, unguarded)
+Mode = Literal["oracle"] | tuple[str, int] | None
+# how a delta fitted on the support (or a rolling history) is served: as the service does
+# ("guarded"), whatever the guard says ("unguarded"), or "refit": once the guard has accepted the
+# delta fitted without the held-out events, the delta refitted on all of them, none held out
+Serve = Literal["guarded", "unguarded", "refit"]
+
+
+class Variant(NamedTuple):
+    config: AdaptConfig
+    learned: bool  # the learned inner rates (else the configuration's one rate)
+    lag_rate: float  # factor on a learned lag's learned rate
+    search: str | None  # the lag search's fit, or None
+    mode: Mode
+    serve: Serve
+
+
 ORACLE_EVENTS = 10_000  # an oracle variant's inner loop reads every query window
 
 
 def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
-    """'NAME:k=v,k=v' -> (NAME, (the trained config with those fields, use learned rates,
-    the learned lag's rate factor, the lag search's fit or None, the oracle or rolling mode))."""
+    """'NAME:k=v,k=v' -> (NAME, the trained config with those fields and the variant's options)."""
     name, _, body = spec.partition(":")
     over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in body.split(",") if a)}
     learned = over.pop("rates", "learned") != "start"
     lag_rate = float(over.pop("lag_rate", 1.0))
     search = over.pop("lag_search", None)
     oracle, chunks = bool(over.pop("oracle", False)), over.pop("rolling", None)
-    cross, free = over.pop("crossfit", None), bool(over.pop("unguarded", False))
+    cross = over.pop("crossfit", None)
+    free, refit = bool(over.pop("unguarded", False)), bool(over.pop("refit", False))
     if oracle + (chunks is not None) + (cross is not None) > 1:
         raise ValueError(f"variant {name}: one of oracle, rolling, crossfit, not both")
-    if free and chunks is None:
-        raise ValueError(f"variant {name}: unguarded goes with rolling")
+    if free and refit:
+        raise ValueError(f"variant {name}: one of unguarded, refit, not both")
+    if (free or refit) and (oracle or cross is not None):
+        raise ValueError(f"variant {name}: the oracle and crossfit are served unguarded already")
     mode: Mode = "oracle" if oracle else None
     if chunks is not None:
-        mode = ("unguarded", int(chunks)) if free else int(chunks)
+        mode = ("rolling", int(chunks))
     elif cross is not None:
         mode = ("crossfit", int(cross))
+    serve: Serve = "unguarded" if free else "refit" if refit else "guarded"
     config = replace(base, **over)
     if not learned:
         config = replace(config, learned_lr=False)
-    return name, (config, learned, lag_rate, search, mode)
+    return name, Variant(config, learned, lag_rate, search, mode, serve)
+
+
+def _served(adapter: Adapter, events: list[Event], serve: Serve) -> dict[str, torch.Tensor]:
+    """What a driver with these events (oldest first) is served under `serve`."""
+    outcome = adapter.personalize(events)
+    if serve == "unguarded":
+        return apply_delta(adapter.start, outcome.delta)
+    if serve == "refit" and outcome.activated:
+        every = replace(adapter, config=replace(adapter.config, validation_share=0.0))
+        return apply_delta(adapter.start, every.personalize(events).delta)
+    return outcome.params
 
 
 # A diagnostic, not the service's recipe: after the inner loop, the learned lag set to the value

@@ -10,28 +10,55 @@ def test_repeated_set_options_all_apply() -> None:
 
 
 def test_a_variant_can_scale_the_learned_lags_rate() -> None:
-    name, (config, learned, lag_rate, search, oracle) = _variant(
-        "fast:lag_rate=10,steps=3", AdaptConfig()
-    )
-    assert (name, config.steps, learned, lag_rate, search) == ("fast", 3, True, 10.0, None)
-    assert oracle is None
-    _, (config, learned, lag_rate, _, _) = _variant(
-        'plain:rates="start"', AdaptConfig(learned_lr=True)
-    )
-    assert not learned and not config.learned_lr and lag_rate == 1.0
-    assert _variant('s:lag_search="speed"', AdaptConfig())[1][3] == "speed"
+    name, variant = _variant("fast:lag_rate=10,steps=3", AdaptConfig())
+    assert (name, variant.config.steps, variant.learned) == ("fast", 3, True)
+    assert variant.lag_rate == 10.0
+    assert (variant.search, variant.mode, variant.serve) == (None, None, "guarded")
+    _, plain = _variant('plain:rates="start"', AdaptConfig(learned_lr=True))
+    assert not plain.learned and not plain.config.learned_lr and plain.lag_rate == 1.0
+    assert _variant('s:lag_search="speed"', AdaptConfig())[1].search == "speed"
 
 
 def test_an_oracle_variant_is_flagged_and_keeps_its_other_fields() -> None:
-    name, (config, _, _, _, mode) = _variant("orc:oracle=true,steps=50", AdaptConfig())
-    assert (name, mode, config.steps) == ("orc", "oracle", 50)
-    assert _variant("roll:rolling=4", AdaptConfig())[1][4] == 4
-    assert _variant("cross:crossfit=4", AdaptConfig())[1][4] == ("crossfit", 4)
-    assert _variant("free:rolling=8,unguarded=true", AdaptConfig())[1][4] == ("unguarded", 8)
-    with pytest.raises(ValueError, match="goes with rolling"):
-        _variant("x:unguarded=true", AdaptConfig())
+    name, variant = _variant("orc:oracle=true,steps=50", AdaptConfig())
+    assert (name, variant.mode, variant.config.steps) == ("orc", "oracle", 50)
+    assert _variant("roll:rolling=4", AdaptConfig())[1].mode == ("rolling", 4)
+    assert _variant("cross:crossfit=4", AdaptConfig())[1].mode == ("crossfit", 4)
+    free = _variant("free:rolling=8,unguarded=true", AdaptConfig())[1]
+    assert (free.mode, free.serve) == (("rolling", 8), "unguarded")
+    assert _variant("x:unguarded=true", AdaptConfig())[1][4:] == (None, "unguarded")
+    assert _variant("x:refit=true", AdaptConfig())[1].serve == "refit"
     with pytest.raises(ValueError, match="not both"):
         _variant("x:oracle=true,rolling=4", AdaptConfig())
+    with pytest.raises(ValueError, match="not both"):
+        _variant("x:refit=true,unguarded=true", AdaptConfig())
+    with pytest.raises(ValueError, match="unguarded already"):
+        _variant("x:crossfit=4,refit=true", AdaptConfig())
+
+
+def test_refit_serves_the_delta_fitted_on_every_event_once_the_guard_accepts(
+    synthetic_events,
+) -> None:
+    """With a guard that accepts anything finite, `refit` serves the delta of the inner loop
+    run on all events (none held out), which differs from the guarded one fitted on fewer."""
+    import torch
+
+    from bench.ablation import _served
+    from metafollower.adapt import apply_delta
+    from metafollower.model import CarFollower, ModelConfig
+    from metafollower.personalize import Adapter, start_of
+
+    torch.manual_seed(3)
+    model = CarFollower(ModelConfig(hidden=8))
+    config = AdaptConfig(scope="bias", lr=1e-2, steps=3, guard_tolerance=1e9)
+    adapter = Adapter(model, start_of(model), config)
+    events = synthetic_events[:8]
+    guarded, refit = (_served(adapter, events, how) for how in ("guarded", "refit"))
+    every = Adapter(model, adapter.start, AdaptConfig(**{**vars(config), "validation_share": 0.0}))
+    expected = apply_delta(adapter.start, every.personalize(events).delta)
+    assert torch.allclose(refit["b_head"], expected["b_head"])
+    assert not torch.allclose(refit["b_head"], guarded["b_head"])
+    assert adapter.personalize(events).activated
 
 
 def test_a_lag_rate_variant_without_a_learned_lag_is_refused_at_once(monkeypatch) -> None:
