@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from typing import Literal, NamedTuple
 
@@ -61,10 +62,12 @@ def build_parser() -> argparse.ArgumentParser:
         "into K chronological chunks and predicts chunk k after adapting on the support and "
         "chunks before k, as a service re-adapting on a driver's new events would; crossfit=K "
         "predicts each of K query chunks after adapting, as the oracle does, on the other chunks: "
-        "the oracle's fit out of sample; how a delta is served, on the support or in rolling: "
-        "unguarded=true serves it whatever the guard says, refit=true refits on every event, "
-        "none held out, once the guard has accepted the delta fitted without the held-out ones); "
-        "one extra personalised row each",
+        "the oracle's fit out of sample; matched=M predicts each query event after adapting on "
+        "the M support events nearest to it in what a service knows before predicting (the "
+        "leader's speed profile, the warm-up's end); how a delta is served, on the support, in "
+        "rolling or matched: unguarded=true serves it whatever the guard says, refit=true refits "
+        "on every event, none held out, once the guard has accepted the delta fitted without "
+        "the held-out ones); one extra personalised row each",
     )
     p.add_argument(
         "--test-order",
@@ -165,6 +168,11 @@ def main() -> None:
             own[evs[0].driver_id] = static_params(model, outcome.params)
         for name, varied in variants.items():
             mode = modes[name]
+            if isinstance(mode, tuple) and mode[0] == "matched":
+                rows[f"personalised[{name}]"].append(
+                    matched(varied, mode[1], serving[name], support, query, score)
+                )
+                continue
             if isinstance(mode, tuple):
                 rows[f"personalised[{name}]"].append(rolled(varied, *mode, serving[name]))
                 continue
@@ -206,7 +214,8 @@ def main() -> None:
 
 # where a variant adapts: None (the support), "oracle" (the query itself, unguarded),
 # ("rolling", K) (each of K query chunks from the support and the chunks before it) or
-# ("crossfit", K) (each of K chunks from the others, unguarded)
+# ("crossfit", K) (each of K chunks from the others, unguarded) or ("matched", M) (each query
+# event from the M support events whose conditions are nearest to what the service knows of it)
 Mode = Literal["oracle"] | tuple[str, int] | None
 # how a delta fitted on the support (or a rolling history) is served: as the service does
 # ("guarded"), whatever the guard says ("unguarded"), or "refit": once the guard has accepted the
@@ -234,10 +243,10 @@ def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
     lag_rate = float(over.pop("lag_rate", 1.0))
     search = over.pop("lag_search", None)
     oracle, chunks = bool(over.pop("oracle", False)), over.pop("rolling", None)
-    cross = over.pop("crossfit", None)
+    cross, matched = over.pop("crossfit", None), over.pop("matched", None)
     free, refit = bool(over.pop("unguarded", False)), bool(over.pop("refit", False))
-    if oracle + (chunks is not None) + (cross is not None) > 1:
-        raise ValueError(f"variant {name}: one of oracle, rolling, crossfit, not both")
+    if oracle + (chunks is not None) + (cross is not None) + (matched is not None) > 1:
+        raise ValueError(f"variant {name}: one of oracle, rolling, crossfit, matched, not both")
     if free and refit:
         raise ValueError(f"variant {name}: one of unguarded, refit, not both")
     if (free or refit) and (oracle or cross is not None):
@@ -247,6 +256,8 @@ def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
         mode = ("rolling", int(chunks))
     elif cross is not None:
         mode = ("crossfit", int(cross))
+    elif matched is not None:
+        mode = ("matched", int(matched))
     serve: Serve = "unguarded" if free else "refit" if refit else "guarded"
     config = replace(base, **over)
     if not learned:
@@ -263,6 +274,43 @@ def _served(adapter: Adapter, events: list[Event], serve: Serve) -> dict[str, to
         every = replace(adapter, config=replace(adapter.config, validation_share=0.0))
         return apply_delta(adapter.start, every.personalize(events).delta)
     return outcome.params
+
+
+def conditions(event: Event, history: int) -> np.ndarray:
+    """What a service knows of an event before predicting it: the leader's whole speed profile
+    (its mean and spread) and the follower's state at the end of the warm-up (speed, gap)."""
+    lead = event.leader_speed
+    return np.array([lead.mean(), lead.std(), event.follower_speed[history - 1],
+                     event.spacing[history - 1]])  # fmt: skip
+
+
+def nearest(support: list[Event], event: Event, size: int, history: int) -> tuple[int, ...]:
+    """The `size` support events whose conditions are nearest to the event's (each feature in
+    units of its spread over the support), by index, oldest first as stored."""
+    known = np.stack([conditions(e, history) for e in support])  # [S, 4]
+    scale = known.std(axis=0) + 1e-6
+    distance = np.linalg.norm((known - conditions(event, history)) / scale, axis=1)
+    return tuple(sorted(np.argsort(distance, kind="stable")[:size].tolist()))
+
+
+def matched(
+    adapter: Adapter,
+    size: int,
+    serve: Serve,
+    support: list[Event],
+    query: list[Event],
+    score: Callable[[dict[str, torch.Tensor], Batch], float],
+) -> float:
+    """The query's mean error, each event predicted after adapting on its `nearest` support
+    events; the same selection adapts once."""
+    served: dict[tuple[int, ...], dict[str, torch.Tensor]] = {}
+    total = 0.0
+    for event in query:
+        chosen = nearest(support, event, size, adapter.model.config.history)
+        if chosen not in served:
+            served[chosen] = _served(adapter, [support[i] for i in chosen], serve)
+        total += score(served[chosen], Batch.from_events([event]).numpy())
+    return total / len(query)
 
 
 # A diagnostic, not the service's recipe: after the inner loop, the learned lag set to the value

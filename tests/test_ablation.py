@@ -61,6 +61,25 @@ def test_refit_serves_the_delta_fitted_on_every_event_once_the_guard_accepts(
     assert adapter.personalize(events).activated
 
 
+def test_matched_support_is_the_events_nearest_in_what_is_known_before_predicting() -> None:
+    """Support events behind leaders at 10 or 25 m/s: an event behind a 24 m/s leader is
+    matched with the fast ones, oldest first, whatever its follower does after the warm-up."""
+    import numpy as np
+
+    from bench.ablation import nearest
+    from metafollower.events import Event
+
+    def event(lead: float, after: float) -> Event:
+        speed = np.r_[np.full(10, lead), np.full(20, after)]
+        n = len(speed)
+        return Event("d", f"{lead}", 0.1, np.full(n, 30.0), speed, np.full(n, lead), np.zeros(n))
+
+    support = [event(v, v) for v in (10, 25, 10, 25, 25, 10)]
+    assert nearest(support, event(24, 0.0), 3, history=10) == (1, 3, 4)
+    assert nearest(support, event(11, 40.0), 2, history=10) == (0, 2)
+    assert _variant("m:matched=12,refit=true", AdaptConfig())[1][4:] == (("matched", 12), "refit")
+
+
 def test_a_lag_rate_variant_without_a_learned_lag_is_refused_at_once(monkeypatch) -> None:
     import sys
 
