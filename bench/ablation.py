@@ -113,14 +113,9 @@ def main() -> None:
                             pooled_de=EvalConfig().pooled_de)  # fmt: skip
     adapter = trained.adapter()
     model, start = adapter.model, adapter.start
+    options = dict(specs)
     variants: dict[str, Adapter] = {}
-    searches: dict[str, str] = {}
-    modes: dict[str, Mode] = {}
-    serving: dict[str, Serve] = {}
-    for name, (config, learned, lag_rate, search, mode, serve) in specs:  # another inner loop
-        if search is not None:
-            searches[name] = search
-        modes[name], serving[name] = mode, serve
+    for name, (config, learned, lag_rate, _, mode, _) in specs:  # another inner loop
         if mode == "oracle" or (isinstance(mode, tuple) and mode[0] == "crossfit"):
             config = replace(config, validation_share=0.0, max_events=ORACLE_EVENTS)
         rates = trained.inner_lrs if learned else None
@@ -167,24 +162,24 @@ def main() -> None:
             at_bound.append(steps_at_bounds(model, outcome.params, Batch.from_events(query)))
             own[evs[0].driver_id] = static_params(model, outcome.params)
         for name, varied in variants.items():
-            mode = modes[name]
+            mode, serve, search = options[name].mode, options[name].serve, options[name].search
             if isinstance(mode, tuple) and mode[0] == "matched":
                 rows[f"personalised[{name}]"].append(
-                    matched(varied, mode[1], serving[name], support, query, score)
+                    matched(varied, mode[1], serve, support, query, score)
                 )
                 continue
             if isinstance(mode, tuple):
-                rows[f"personalised[{name}]"].append(rolled(varied, *mode, serving[name]))
+                rows[f"personalised[{name}]"].append(rolled(varied, *mode, serve))
                 continue
             if mode == "oracle":
                 rows[f"personalised[{name}]"].append(
                     score(apply_delta(start, varied.personalize(query).delta))
                 )
                 continue
-            params = _served(varied, support, serving[name])
-            if name in searches:
+            params = _served(varied, support, serve)
+            if search is not None:
                 batch = adaptation_batch(support, model.config, varied.config)
-                params = _searched_lag(model, params, batch, searches[name]) if batch else params
+                params = _searched_lag(model, params, batch, search) if batch else params
                 lag = static_params(model, params)["lag"]
                 own[evs[0].driver_id][f"lag[{name}]"] = lag
             rows[f"personalised[{name}]"].append(score(params))
@@ -284,13 +279,17 @@ def conditions(event: Event, history: int) -> np.ndarray:
                      event.spacing[history - 1]])  # fmt: skip
 
 
-def nearest(support: list[Event], event: Event, size: int, history: int) -> tuple[int, ...]:
-    """The `size` support events whose conditions are nearest to the event's (each feature in
-    units of its spread over the support), by index, oldest first as stored."""
+def nearest_in(support: list[Event], history: int) -> Callable[[Event, int], tuple[int, ...]]:
+    """A lookup of the `size` support events whose conditions are nearest to an event's (each
+    feature in units of its spread over the support), by index, oldest first as stored."""
     known = np.stack([conditions(e, history) for e in support])  # [S, 4]
     scale = known.std(axis=0) + 1e-6
-    distance = np.linalg.norm((known - conditions(event, history)) / scale, axis=1)
-    return tuple(sorted(np.argsort(distance, kind="stable")[:size].tolist()))
+
+    def nearest(event: Event, size: int) -> tuple[int, ...]:
+        distance = np.linalg.norm((known - conditions(event, history)) / scale, axis=1)
+        return tuple(sorted(np.argsort(distance, kind="stable")[:size].tolist()))
+
+    return nearest
 
 
 def matched(
@@ -301,12 +300,13 @@ def matched(
     query: list[Event],
     score: Callable[[dict[str, torch.Tensor], Batch], float],
 ) -> float:
-    """The query's mean error, each event predicted after adapting on its `nearest` support
+    """The query's mean error, each event predicted after adapting on its nearest support
     events; the same selection adapts once."""
+    nearest = nearest_in(support, adapter.model.config.history)
     served: dict[tuple[int, ...], dict[str, torch.Tensor]] = {}
     total = 0.0
     for event in query:
-        chosen = nearest(support, event, size, adapter.model.config.history)
+        chosen = nearest(event, size)
         if chosen not in served:
             served[chosen] = _served(adapter, [support[i] for i in chosen], serve)
         total += score(served[chosen], Batch.from_events([event]).numpy())

@@ -66,7 +66,7 @@ def test_matched_support_is_the_events_nearest_in_what_is_known_before_predictin
     matched with the fast ones, oldest first, whatever its follower does after the warm-up."""
     import numpy as np
 
-    from bench.ablation import nearest
+    from bench.ablation import nearest_in
     from metafollower.events import Event
 
     def event(lead: float, after: float) -> Event:
@@ -74,9 +74,9 @@ def test_matched_support_is_the_events_nearest_in_what_is_known_before_predictin
         n = len(speed)
         return Event("d", f"{lead}", 0.1, np.full(n, 30.0), speed, np.full(n, lead), np.zeros(n))
 
-    support = [event(v, v) for v in (10, 25, 10, 25, 25, 10)]
-    assert nearest(support, event(24, 0.0), 3, history=10) == (1, 3, 4)
-    assert nearest(support, event(11, 40.0), 2, history=10) == (0, 2)
+    nearest = nearest_in([event(v, v) for v in (10, 25, 10, 25, 25, 10)], history=10)
+    assert nearest(event(24, 0.0), 3) == (1, 3, 4)
+    assert nearest(event(11, 40.0), 2) == (0, 2)
     assert _variant("m:matched=12,refit=true", AdaptConfig())[1][4:] == (("matched", 12), "refit")
 
 
