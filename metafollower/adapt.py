@@ -169,6 +169,7 @@ def compiled_loss_and_grads(
         warmup=model.config.history,
         rmse=loss == "spacing_rmse",
         speed_weight=speed_weight,
+        gate_weights="w_gates" in names,
     )
     # the static head outputs read the bias only: their w_head columns get no gradient
     grads["w_head"] = grads["w_head"] * model.get_buffer("head_mask").numpy()

@@ -166,10 +166,10 @@ def _cell(w, b, xh, c_prev, gates, c, tc, h):
 
 
 @_inline
-def _cell_backward(w, xh, c_prev, gates, tc, gh, gc, dz, gw, gb):
-    """`_cell`'s backward: gh, gc = ∂L/∂(h, c) [H] become ∂L/∂(h_prev, c_prev); ∂L/∂(w, b)
-    are added to gw, gb; returns ∂L/∂x (the three inputs). dz [4H] is scratch: ∂L/∂ the gates'
-    pre-activations."""
+def _cell_backward(w, xh, c_prev, gates, tc, gh, gc, dz, gw, gb, weights):
+    """`_cell`'s backward: gh, gc = ∂L/∂(h, c) [H] become ∂L/∂(h_prev, c_prev); ∂L/∂b is
+    added to gb, and ∂L/∂w to gw if `weights`; returns ∂L/∂x (the three inputs). dz [4H] is
+    scratch: ∂L/∂ the gates' pre-activations."""
     H = gh.shape[0]
     for k in range(H):
         i_, f_, o_, g_ = gates[k], gates[H + k], gates[2 * H + k], gates[3 * H + k]
@@ -185,11 +185,14 @@ def _cell_backward(w, xh, c_prev, gates, tc, gh, gc, dz, gw, gb):
     gx0 = 0.0
     gx1 = 0.0
     gx2 = 0.0
+    if weights:  # a loop of its own: ∂L/∂x's sums below come out the same to the bit either way
+        for k in range(xh.shape[0]):
+            xk = xh[k]
+            for j in range(4 * H):
+                gw[k, j] += xk * dz[j]
     for k in range(xh.shape[0]):
-        xk = xh[k]
         acc = 0.0
         for j in range(4 * H):
-            gw[k, j] += xk * dz[j]
             acc += w[k, j] * dz[j]
         if k == 0:
             gx0 = acc
@@ -545,9 +548,10 @@ def _observed_parallel(net, obs_s, obs_v, obs_vl, out_a, out_p):
 
 @njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
 def _loss_and_grad(
-    net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, speed_weight, gw, gb, gwh, gbh
+    net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, speed_weight, weights, gw, gb, gwh, gbh
 ):
-    """Summed per-event support loss; its gradient is added to gw, gb, gwh, gbh (float64).
+    """Summed per-event support loss; its gradient is added to gb, gwh, gbh and, if
+    `weights`, to gw (float64).
 
     An event's loss is its spacing MSE (its RMSE with `rmse`) plus speed_weight × its speed
     MSE; after a collision the speed is frozen at its value then, as the spacing is at 0.
@@ -690,7 +694,7 @@ def _loss_and_grad(
                     graw[lag_index] = g_lag
                 _bounded_backward(span, ACT[t], graw)
             _head_backward(wh, XH[t + 1, 3:], graw, gh, gwh, gbh)
-            gx0, gx1, gx2 = _cell_backward(w, XH[t], C[t], G[t], TC[t], gh, gc, dz, gw, gb)
+            gx0, gx1, gx2 = _cell_backward(w, XH[t], C[t], G[t], TC[t], gh, gc, dz, gw, gb, weights)
             gs_x, gv_x, gdv_x = _features_backward(scale, gx0, gx1, gx2)
             gs += gs_a + gs_x
             gv += gv_a + gv_x + gdv_a + gdv_x  # dv = v − leader
@@ -754,9 +758,11 @@ def loss_and_grad(
     warmup: int,
     rmse: bool,
     speed_weight: float = 0.0,
+    gate_weights: bool = True,
 ) -> tuple[float, dict[str, np.ndarray]]:
     """Mean support loss over the events [B, T] and its gradient, by weight name: the spacing
-    loss plus speed_weight × the speed MSE (m²/s²)."""
+    loss plus speed_weight × the speed MSE (m²/s²). gate_weights=False leaves out "w_gates",
+    the costliest part of the backward (the other gradients are the same to the bit)."""
     s, v, vl = _f32(spacing), _f32(speed), _f32(leader_speed)
     grads = {
         "w_gates": np.zeros(net.w.shape),
@@ -765,8 +771,10 @@ def loss_and_grad(
         "b_head": np.zeros(net.bh.shape),
     }
     m = np.ascontiguousarray(mask, dtype=np.bool_)
-    weight = float(speed_weight)
-    total = _loss_and_grad(net, lim, s, v, vl, m, warmup, rmse, weight, *grads.values())
+    flags = (rmse, float(speed_weight), gate_weights)
+    total = _loss_and_grad(net, lim, s, v, vl, m, warmup, *flags, *grads.values())
+    if not gate_weights:
+        del grads["w_gates"]
     B = s.shape[0]
     return total / B, {n: g / B for n, g in grads.items()}
 

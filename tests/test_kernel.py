@@ -281,3 +281,26 @@ def test_parallel_kernel_leaves_torch_alone(small_model: CarFollower, synthetic_
     net = small_model.compiled_net(to_numpy(_weights(small_model)))
     net.rollout(Batch.from_events(events).numpy())
     assert numba.threading_layer() == "workqueue"
+
+
+@pytest.mark.parametrize("kind", ["lstm_idm", "lstm"])
+def test_a_gradient_without_the_gate_weights_is_the_same_to_the_bit(
+    kind: str, synthetic_events
+) -> None:
+    """Adapting biases only skips the gate weights' gradient; nothing else may move a bit,
+    or every network meta-trained through it would come out other than before."""
+    torch.manual_seed(3)
+    model = CarFollower(_config(kind, 1.0, 1.5, "idm+k_dv"))
+    batch = Batch.from_events(synthetic_events[:6]).numpy()
+    net = model.compiled_net(to_numpy(_weights(model))).kernel_net()
+    lim = kernel.Limits(float(batch.dt), -9.0, 5.0)
+    arrays = (batch.spacing, batch.follower_speed, batch.leader_speed, batch.mask)
+    loss = {"warmup": model.config.history, "rmse": True, "speed_weight": 0.5}
+    every, grads = kernel.loss_and_grad(net, lim, *arrays, **loss)
+    fewer, some = kernel.loss_and_grad(net, lim, *arrays, **loss, gate_weights=False)
+    assert fewer == every
+    assert set(some) == set(grads) - {"w_gates"}
+    assert np.abs(grads["w_gates"]).max() > 0
+    for name, g in some.items():
+        assert np.array_equal(g, grads[name]), name
+        assert np.abs(g).max() > 0, name

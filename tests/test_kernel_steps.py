@@ -101,7 +101,7 @@ def test_cell_and_head_and_their_backward_match_autograd() -> None:
     gw, gb, gwh, gbh = np.zeros_like(w), np.zeros_like(b), np.zeros_like(wh), np.zeros_like(bh)
     kernel._bounded_backward(span, act, graw)
     kernel._head_backward(wh, h, graw, gh, gwh, gbh)
-    gx = kernel._cell_backward(w, xh, c_prev, gates, tc, gh, gc, dz, gw, gb)
+    gx = kernel._cell_backward(w, xh, c_prev, gates, tc, gh, gc, dz, gw, gb, True)
     got = [gw, gb, gwh, gbh, np.r_[gx, gh], gc]  # gh, gc now hold ∂L/∂(h_prev, c_prev)
     for name, g, r in zip(["w", "b", "wh", "bh", "xh", "c_prev"], got, ref, strict=True):
         np.testing.assert_allclose(
