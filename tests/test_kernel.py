@@ -1,6 +1,7 @@
 """The compiled serving loop (`kernel`) computes what torch's generic code computes."""
 
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 
 import numba
 import numpy as np
@@ -290,8 +291,9 @@ def test_a_gradient_without_the_gate_weights_is_the_same_to_the_bit(
     """Adapting biases only skips the gate weights' gradient; nothing else may move a bit,
     or every network meta-trained through it would come out other than before."""
     torch.manual_seed(3)
-    model = CarFollower(_config(kind, 1.0, 1.5, "idm+k_dv"))
-    batch = Batch.from_events(synthetic_events[:6]).numpy()
+    # the shipped width: how the compiler vectorises a loop depends on its length
+    model = CarFollower(replace(_config(kind, 1.0, 1.5, "idm+k_dv"), hidden=32))
+    batch = Batch.from_events(synthetic_events[:12]).numpy()
     net = model.compiled_net(to_numpy(_weights(model))).kernel_net()
     lim = kernel.Limits(float(batch.dt), -9.0, 5.0)
     arrays = (batch.spacing, batch.follower_speed, batch.leader_speed, batch.mask)
