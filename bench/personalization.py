@@ -13,11 +13,12 @@ import torch
 from scipy.optimize import differential_evolution
 
 from bench.common import ROOT
+from metafollower import kernel
 from metafollower.artifact import load_artifact, read_manifest
 from metafollower.events import Event, events_hash, group_by_driver, read_events, write_events
 from metafollower.idm import IDM_BOUNDS, IDM_PARAM_NAMES
 from metafollower.model import FixedLaw
-from metafollower.personalize import Adapter
+from metafollower.personalize import Adapter, Outcome
 from metafollower.simulate import Batch, rollout, spacing_mse
 from trainer.evaluate import vehicle_folds
 from trainer.training import split_support_query
@@ -87,6 +88,23 @@ def calibrate_usual(
     return result.x, time.perf_counter() - t0
 
 
+THREADS = 2  # an adaptation on this many threads (`kernel.set_threads`)
+
+
+def _threaded(adapter: Adapter, events: list[Event], serial: Outcome) -> tuple[float, bool]:
+    """The median of 3 adaptations on THREADS threads, and whether each served `serial`'s
+    delta to the bit."""
+    times, same = [], True
+    with kernel.use_threads(THREADS):
+        for _ in range(3):
+            outcome = adapter.personalize(events)
+            times.append(outcome.duration_s)
+            same &= outcome.activated == serial.activated and all(
+                torch.equal(outcome.delta[n], d) for n, d in serial.delta.items()
+            )
+    return float(np.median(times)), same
+
+
 def run(
     events_path: Path, *, work: Path, seed: int, quick: bool, max_drivers: int | None
 ) -> dict[str, Any]:
@@ -107,6 +125,7 @@ def run(
         for _ in range(3):
             outcome = adapter.personalize(support_events)
             times.append(outcome.duration_s)
+        threaded, same = _threaded(adapter, support_events, outcome)
         with torch.no_grad():
             net = model.torch_net(outcome.params)
             mf_mse = float(spacing_mse(net.rollout(query), query).mean())
@@ -119,6 +138,8 @@ def run(
             "query_events": len(query_events),
             "adapt_seconds": float(np.median(times)),
             "adapt_activated": outcome.activated,
+            "adapt_threaded_seconds": threaded,
+            "adapt_threaded_same_delta": same,
             "de_seconds": t_usual,
             "de_vectorized_seconds": t_vec,
             "metafollower_query_mse": mf_mse,
@@ -134,6 +155,11 @@ def run(
         "de_settings": DE_USUAL,
         "per_driver": rows,
         "adapt_seconds_median": float(np.median([r["adapt_seconds"] for r in rows])),
+        "adapt_threaded_seconds_median": float(
+            np.median([r["adapt_threaded_seconds"] for r in rows])
+        ),
+        "adapt_threads": THREADS,
+        "adapt_threaded_same_delta": all(r["adapt_threaded_same_delta"] for r in rows),
         "de_seconds_median": float(np.median([r["de_seconds"] for r in rows])),
         "de_vectorized_seconds_median": float(
             np.median([r["de_vectorized_seconds"] for r in rows])

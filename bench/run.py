@@ -127,6 +127,7 @@ def _personalization_rows(p: dict[str, Any]) -> list[Row]:
             "",
             None,
         ),
+        *_threaded_rows(p),
         (
             "per-driver IDM by DE (popsize 15, maxiter 60, polish)",
             f"{_f(p['de_seconds_median'], 1)} s (whole population per call: "
@@ -147,6 +148,20 @@ def _personalization_rows(p: dict[str, Any]) -> list[Row]:
             "< 1",
             p["mse_ratio_median"] < 1,
         ),
+    ]
+
+
+def _threaded_rows(p: dict[str, Any]) -> list[Row]:
+    if "adapt_threaded_seconds_median" not in p:  # a report from before threaded adaptation
+        return []
+    same = "the same delta to the bit" if p["adapt_threaded_same_delta"] else "**other deltas**"
+    return [
+        (
+            f"the same on {p['adapt_threads']} threads (`METAFOLLOWER_ADAPT_THREADS`)",
+            f"{_f(p['adapt_threaded_seconds_median'], 3)} s ({same})",
+            "",
+            p["adapt_threaded_same_delta"],
+        )
     ]
 
 

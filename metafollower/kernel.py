@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 import os
 import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import NamedTuple
 
 import numba
@@ -43,6 +45,44 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 # That pool must not be entered by two threads at once; the serial
 # kernel (every small batch, so every request) needs no lock and lets go of the GIL.
 _parallel_lock = threading.Lock()
+# A small batch's events on those threads too (an adaptation's support: its gradient,
+# `_loss_and_grad_parallel`, the same bits as one thread, and its guard's closed loops): a
+# lone adaptation's latency. Off by default: where processes already fill the cores (the
+# evaluation's jobs, several adaptation workers) it only adds switching.
+SMALL_PARALLEL_MIN = 2  # events
+POOL_THREADS: int = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]  # Numba's pool
+_small_parallel = False
+
+
+def set_threads(threads: int) -> None:
+    """From now on, run a small batch's gradient (without the gate weights) and closed loop
+    on this many of Numba's threads (1: in the calling thread, the default). Numba's count is
+    the calling thread's own."""
+    global _small_parallel
+    if threads < 1:
+        raise ValueError("threads must be at least 1")
+    if threads > 1 or _small_parallel:  # (setting the count starts Numba's pool)
+        numba.set_num_threads(min(threads, POOL_THREADS) if threads > 1 else POOL_THREADS)
+    _small_parallel = threads > 1
+
+
+@contextmanager
+def use_threads(threads: int) -> Iterator[None]:
+    """`set_threads(threads)` for a block, then one thread again."""
+    set_threads(threads)
+    try:
+        yield
+    finally:
+        set_threads(1)
+
+
+def _parallel(batch: int, *, gradient: bool = False) -> bool:
+    """Whether a batch of this many events runs on several of Numba's threads (a gradient
+    only after `set_threads`)."""
+    if batch >= PARALLEL_MIN_BATCH and not gradient:
+        return True
+    return batch >= SMALL_PARALLEL_MIN and _small_parallel and numba.get_num_threads() > 1
+
 
 # Numba counts the references to each array a function binds (an atomic operation each) and
 # prunes the pairs only over short stretches of code without exits, and the loops below bind
@@ -546,6 +586,180 @@ def _observed_parallel(net, obs_s, obs_v, obs_vl, out_a, out_p):
         _observed_event(i, net, obs_s, obs_v, obs_vl, out_a, out_p)
 
 
+@_inline
+def _grad_scratch(T, H, P, n):
+    """n sets of one event's records for `_event_loss_and_grad`, each set's arrays at [i] of
+    these (`_scratch_set`): XH's first row and C's stay 0 (h_0, c_0), and an event writes
+    every other record before it reads it, so a set serves one event after another."""
+    return (
+        np.zeros((n, T + 1, 3 + H), np.float32),  # XH: the input [x, h_prev]; h_t = XH[t + 1, 3:]
+        np.zeros((n, T + 1, H), np.float32),  # C[t] = c before step t
+        np.empty((n, T, 4 * H), np.float32),  # G: gate activations i, f, o, g
+        np.empty((n, T, H), np.float32),  # TC: tanh(c) after step t
+        np.empty((n, T, P), np.float32),  # ACT: head activations, sigmoid(raw) or tanh(raw)
+        np.zeros((n, T, P), np.float32),  # PP: head parameters (lstm_idm)
+        np.empty((n, T), np.float32),  # S: the state each step reads
+        np.empty((n, T), np.float32),  # V
+        np.empty((n, 4 * H), np.float32),  # dz
+        np.empty((n, H), np.float32),  # gh
+        np.empty((n, H), np.float32),  # gc
+        np.empty((n, P), np.float32),  # graw
+        # the lag's records: each step's gain (not `gain`: that name holds the relative-speed
+        # flag), the law's acceleration and the applied one it moved from
+        np.ones((n, T), np.float32),  # LG
+        np.zeros((n, T), np.float32),  # LAW
+        np.zeros((n, T), np.float32),  # PREV
+    )
+
+
+@_inline
+def _scratch_set(sets, i):
+    """Set i of `_grad_scratch`'s arrays."""
+    XH, C, G, TC, ACT, PP, S, V, dz, gh, gc, graw, LG, LAW, PREV = sets
+    return (XH[i], C[i], G[i], TC[i], ACT[i], PP[i], S[i], V[i], dz[i], gh[i], gc[i], graw[i],
+            LG[i], LAW[i], PREV[i])  # fmt: skip
+
+
+@_inline
+def _event_loss_and_grad(
+    e, net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, speed_weight, weights, gw,
+    gb, gwh, gbh, record, rec_dz, rec_h, rec_g, scratch,
+):  # fmt: skip
+    """Event e's loss, as (spacing term, speed term), and its gradient added to gb, gwh, gbh
+    and, if `weights`, to gw. With `record`, also each step t's own terms of the bias and
+    head sums: the gates' ∂L/∂z to rec_dz[t] [4H], h_t to rec_h[t] [H], the head's ∂L/∂raw
+    to rec_g[t] [P], for a later sum (`_add_records`)."""
+    T = obs_s.shape[1]
+    w, b, wh, bh, lo, span = net.w, net.b, net.wh, net.bh, net.lo, net.span
+    scale, shift = net.scale, net.shift
+    kind, delta, limit, gain = net.kind, net.delta, net.accel_limit, net.relative_gain
+    tau = net.handover
+    lag, lag_index = net.lag, net.lag_index
+    lagged = lag > 0.0 or lag_index >= 0
+    fixed_gain = _lag_gain(lim.dt, lag)
+    XH, C, G, TC, ACT, PP, S, V, dz, gh, gc, graw, LG, LAW, PREV = scratch
+    s = obs_s[e, 0]
+    v = obs_v[e, 0]
+    residual, fade = 0.0, 0.0  # the handover's: a constant offset, no gradient
+    applied, lagging = _lag_start(obs_v[e], warmup, lim.dt)
+    for t in range(T):  # forward, as `_event`
+        if t < warmup:
+            s = obs_s[e, t]
+            v = obs_v[e, t]
+        S[t] = s
+        V[t] = v
+        dv = v - obs_vl[e, t]
+        _features(scale, shift, s, v, dv, XH[t])
+        _cell(w, b, XH[t], C[t], G[t], C[t + 1], TC[t], XH[t + 1, 3:])
+        _head(wh, bh, XH[t + 1, 3:], ACT[t])
+        if kind == KIND_LSTM:
+            a = _limited(limit, ACT[t])
+        else:
+            _bounded(lo, span, ACT[t], PP[t])
+            a = _accel(s, v, dv, PP[t], delta, gain)
+        if t == warmup - 1 and warmup >= 2:
+            v_before, v_last = obs_v[e, warmup - 2], obs_v[e, warmup - 1]
+            residual, fade = _handover(v_before, v_last, lim.dt, tau, a)
+        if t >= warmup - 1:
+            a += residual
+            residual *= fade
+            if lagged:
+                LG[t] = _step_lag_gain(lim.dt, fixed_gain, lag_index, PP[t])
+                LAW[t] = a
+                PREV[t] = applied
+                a = applied + LG[t] * (a - applied) if lagging else a
+                applied, lagging = a, True
+        if warmup - 1 <= t < T - 1:
+            s, v = _ballistic(s, v, a, obs_vl[e, t], obs_vl[e, t + 1], lim)
+    hit = T
+    for t in range(warmup - 1, T):
+        if S[t] < 0.0 and mask[e, t]:
+            hit = t
+            break
+    n = 0.0
+    mse = 0.0
+    for t in range(warmup, T):
+        if mask[e, t]:
+            n += 1.0
+            err = (S[t] if t < hit else 0.0) - obs_s[e, t]
+            mse += err * err
+    n = max(n, 1.0)
+    mse /= n
+    if rmse:
+        first = math.sqrt(mse + 1e-6)
+        d_mse = 0.5 / math.sqrt(mse + 1e-6)
+    else:
+        first = mse
+        d_mse = 1.0
+    # the speed term: after the hit the frozen speed V[hit] is what each step's error reads
+    second = 0.0
+    g_frozen = 0.0  # ∂(speed term)/∂V[hit], summed over the frozen steps
+    if speed_weight > 0.0:
+        speed_sq = 0.0
+        for t in range(warmup, T):
+            if mask[e, t]:
+                err = (V[t] if t < hit else V[hit]) - obs_v[e, t]
+                speed_sq += err * err
+                if t >= hit:
+                    g_frozen += 2.0 * speed_weight * err / n
+        second = speed_weight * speed_sq / n
+    gh[:] = 0.0
+    gc[:] = 0.0
+    gs_next = 0.0
+    gv_next = 0.0
+    g_later = 0.0  # the lag: ∂L/∂(applied acceleration) through the steps after t
+    for t in range(T - 1, -1, -1):  # backward: the forward's calls in reverse
+        ga = 0.0
+        gs = 0.0
+        gv = 0.0
+        g_lag = 0.0  # ∂L/∂(the head's lag time constant) at step t
+        if warmup - 1 <= t < T - 1:  # step t moved the state to t + 1
+            gs, gv, ga = _ballistic_backward(gs_next, gv_next, lim.dt)
+        if lagged and t >= warmup - 1:
+            g_applied = ga + g_later
+            if t > warmup - 1 or warmup >= 2:  # step t followed through the lag
+                ga = LG[t] * g_applied
+                g_later = (1.0 - LG[t]) * g_applied
+                if lag_index >= 0:  # gain 1 − exp(−dt/τ): ∂gain/∂τ = −(1 − gain) dt/τ²
+                    tau_t = PP[t, lag_index]
+                    g_gain = g_applied * (LAW[t] - PREV[t])
+                    g_lag = -g_gain * (1.0 - LG[t]) * lim.dt / (tau_t * tau_t)
+            else:
+                ga = g_applied
+                g_later = 0.0
+        if t >= warmup and t < hit and mask[e, t]:
+            gs += d_mse * 2.0 * (S[t] - obs_s[e, t]) / n
+            gv += 2.0 * speed_weight * (V[t] - obs_v[e, t]) / n
+        if t == hit and t >= warmup:
+            gv += g_frozen
+        if kind == KIND_LSTM:
+            gs_a, gv_a, gdv_a = 0.0, 0.0, 0.0
+            graw[0] = _limited_backward(limit, ACT[t], ga)
+        else:
+            dv = V[t] - obs_vl[e, t]
+            gs_a, gv_a, gdv_a = _accel_backward(ga, S[t], V[t], dv, PP[t], delta, gain, graw)
+            if lag_index >= 0:
+                graw[lag_index] = g_lag
+            _bounded_backward(span, ACT[t], graw)
+        if record:  # h_t and ∂L/∂raw, before the backward below moves on from them
+            rec_h[t, :] = XH[t + 1, 3:]
+            rec_g[t, :] = graw
+        _head_backward(wh, XH[t + 1, 3:], graw, gh, gwh, gbh)
+        gx0, gx1, gx2 = _cell_backward(w, XH[t], C[t], G[t], TC[t], gh, gc, dz, gw, gb, weights)
+        if record:
+            rec_dz[t, :] = dz
+        gs_x, gv_x, gdv_x = _features_backward(scale, gx0, gx1, gx2)
+        gs += gs_a + gs_x
+        gv += gv_a + gv_x + gdv_a + gdv_x  # dv = v − leader
+        if t >= warmup:  # s_t, v_t were simulated by step t - 1
+            gs_next = gs
+            gv_next = gv
+        else:
+            gs_next = 0.0
+            gv_next = 0.0
+    return first, second
+
+
 @njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
 def _loss_and_grad(
     net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, speed_weight, weights, gw, gb, gwh, gbh
@@ -563,148 +777,93 @@ def _loss_and_grad(
     constants. The forward is `_step`'s sequence on rows of the records the backward reads.
     """
     B, T = obs_s.shape
-    H = net.b.shape[0] // 4
-    P = net.bh.shape[0]
-    w, b, wh, bh, lo, span = net.w, net.b, net.wh, net.bh, net.lo, net.span
-    scale, shift = net.scale, net.shift
-    kind, delta, limit, gain = net.kind, net.delta, net.accel_limit, net.relative_gain
-    tau = net.handover
-    lag, lag_index = net.lag, net.lag_index
-    lagged = lag > 0.0 or lag_index >= 0
-    fixed_gain = _lag_gain(lim.dt, lag)
-    XH = np.zeros((T + 1, 3 + H), np.float32)  # the cell's input [x, h_prev]; h_t = XH[t + 1, 3:]
-    C = np.zeros((T + 1, H), np.float32)  # C[t] = c before step t (C[0], h_0 stay 0)
-    G = np.empty((T, 4 * H), np.float32)  # gate activations i, f, o, g
-    TC = np.empty((T, H), np.float32)  # tanh(c) after step t
-    ACT = np.empty((T, P), np.float32)  # head activations: sigmoid(raw) or tanh(raw)
-    PP = np.zeros((T, P), np.float32)  # head parameters (lstm_idm)
-    S = np.empty(T, np.float32)  # the state each step reads
-    V = np.empty(T, np.float32)
-    dz = np.empty(4 * H, np.float32)
-    gh = np.empty(H, np.float32)
-    gc = np.empty(H, np.float32)
-    graw = np.empty(P, np.float32)
-    # the lag's records: each step's gain (not `gain`: that name holds the relative-speed
-    # flag), the law's acceleration and the applied one it moved from
-    LG = np.ones(T, np.float32)
-    LAW = np.zeros(T, np.float32)
-    PREV = np.zeros(T, np.float32)
+    H, P = net.b.shape[0] // 4, net.bh.shape[0]
+    scratch = _scratch_set(_grad_scratch(T, H, P, 1), 0)
+    unused = np.empty((1, 1), np.float32)  # no records
     total = 0.0
     for e in range(B):
-        s = obs_s[e, 0]
-        v = obs_v[e, 0]
-        residual, fade = 0.0, 0.0  # the handover's: a constant offset, no gradient
-        applied, lagging = _lag_start(obs_v[e], warmup, lim.dt)
-        for t in range(T):  # forward, as `_event`
-            if t < warmup:
-                s = obs_s[e, t]
-                v = obs_v[e, t]
-            S[t] = s
-            V[t] = v
-            dv = v - obs_vl[e, t]
-            _features(scale, shift, s, v, dv, XH[t])
-            _cell(w, b, XH[t], C[t], G[t], C[t + 1], TC[t], XH[t + 1, 3:])
-            _head(wh, bh, XH[t + 1, 3:], ACT[t])
-            if kind == KIND_LSTM:
-                a = _limited(limit, ACT[t])
-            else:
-                _bounded(lo, span, ACT[t], PP[t])
-                a = _accel(s, v, dv, PP[t], delta, gain)
-            if t == warmup - 1 and warmup >= 2:
-                v_before, v_last = obs_v[e, warmup - 2], obs_v[e, warmup - 1]
-                residual, fade = _handover(v_before, v_last, lim.dt, tau, a)
-            if t >= warmup - 1:
-                a += residual
-                residual *= fade
-                if lagged:
-                    LG[t] = _step_lag_gain(lim.dt, fixed_gain, lag_index, PP[t])
-                    LAW[t] = a
-                    PREV[t] = applied
-                    a = applied + LG[t] * (a - applied) if lagging else a
-                    applied, lagging = a, True
-            if warmup - 1 <= t < T - 1:
-                s, v = _ballistic(s, v, a, obs_vl[e, t], obs_vl[e, t + 1], lim)
-        hit = T
-        for t in range(warmup - 1, T):
-            if S[t] < 0.0 and mask[e, t]:
-                hit = t
-                break
-        n = 0.0
-        mse = 0.0
-        for t in range(warmup, T):
-            if mask[e, t]:
-                n += 1.0
-                err = (S[t] if t < hit else 0.0) - obs_s[e, t]
-                mse += err * err
-        n = max(n, 1.0)
-        mse /= n
-        if rmse:
-            total += math.sqrt(mse + 1e-6)
-            d_mse = 0.5 / math.sqrt(mse + 1e-6)
-        else:
-            total += mse
-            d_mse = 1.0
-        # the speed term: after the hit the frozen speed V[hit] is what each step's error reads
-        g_frozen = 0.0  # ∂(speed term)/∂V[hit], summed over the frozen steps
+        first, second = _event_loss_and_grad(
+            e, net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, speed_weight, weights, gw,
+            gb, gwh, gbh, False, unused, unused, unused, scratch,
+        )  # fmt: skip
+        total += first
         if speed_weight > 0.0:
-            speed_sq = 0.0
-            for t in range(warmup, T):
-                if mask[e, t]:
-                    err = (V[t] if t < hit else V[hit]) - obs_v[e, t]
-                    speed_sq += err * err
-                    if t >= hit:
-                        g_frozen += 2.0 * speed_weight * err / n
-            total += speed_weight * speed_sq / n
-        gh[:] = 0.0
-        gc[:] = 0.0
-        gs_next = 0.0
-        gv_next = 0.0
-        g_later = 0.0  # the lag: ∂L/∂(applied acceleration) through the steps after t
-        for t in range(T - 1, -1, -1):  # backward: the forward's calls in reverse
-            ga = 0.0
-            gs = 0.0
-            gv = 0.0
-            g_lag = 0.0  # ∂L/∂(the head's lag time constant) at step t
-            if warmup - 1 <= t < T - 1:  # step t moved the state to t + 1
-                gs, gv, ga = _ballistic_backward(gs_next, gv_next, lim.dt)
-            if lagged and t >= warmup - 1:
-                g_applied = ga + g_later
-                if t > warmup - 1 or warmup >= 2:  # step t followed through the lag
-                    ga = LG[t] * g_applied
-                    g_later = (1.0 - LG[t]) * g_applied
-                    if lag_index >= 0:  # gain 1 − exp(−dt/τ): ∂gain/∂τ = −(1 − gain) dt/τ²
-                        tau_t = PP[t, lag_index]
-                        g_gain = g_applied * (LAW[t] - PREV[t])
-                        g_lag = -g_gain * (1.0 - LG[t]) * lim.dt / (tau_t * tau_t)
-                else:
-                    ga = g_applied
-                    g_later = 0.0
-            if t >= warmup and t < hit and mask[e, t]:
-                gs += d_mse * 2.0 * (S[t] - obs_s[e, t]) / n
-                gv += 2.0 * speed_weight * (V[t] - obs_v[e, t]) / n
-            if t == hit and t >= warmup:
-                gv += g_frozen
-            if kind == KIND_LSTM:
-                gs_a, gv_a, gdv_a = 0.0, 0.0, 0.0
-                graw[0] = _limited_backward(limit, ACT[t], ga)
-            else:
-                dv = V[t] - obs_vl[e, t]
-                gs_a, gv_a, gdv_a = _accel_backward(ga, S[t], V[t], dv, PP[t], delta, gain, graw)
-                if lag_index >= 0:
-                    graw[lag_index] = g_lag
-                _bounded_backward(span, ACT[t], graw)
-            _head_backward(wh, XH[t + 1, 3:], graw, gh, gwh, gbh)
-            gx0, gx1, gx2 = _cell_backward(w, XH[t], C[t], G[t], TC[t], gh, gc, dz, gw, gb, weights)
-            gs_x, gv_x, gdv_x = _features_backward(scale, gx0, gx1, gx2)
-            gs += gs_a + gs_x
-            gv += gv_a + gv_x + gdv_a + gdv_x  # dv = v − leader
-            if t >= warmup:  # s_t, v_t were simulated by step t - 1
-                gs_next = gs
-                gv_next = gv
-            else:
-                gs_next = 0.0
-                gv_next = 0.0
+            total += second
     return total
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", parallel=True)
+def _event_records_parallel(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, speed_weight,
+                            rec_dz, rec_h, rec_g, firsts, seconds):  # fmt: skip
+    """`_event_loss_and_grad` without the gates' weight gradient on each event, the events on
+    Numba's threads: each step's terms to rec_dz, rec_h, rec_g [B, T, …], each event's loss
+    terms to firsts, seconds [B]; the sums go to a set of throw-away arrays per thread."""
+    B, T = obs_s.shape
+    H, P = net.b.shape[0] // 4, net.bh.shape[0]
+    # a set per thread, made here: Numba hoists an allocation in the loop's body out of it,
+    # which would make one set shared by every thread
+    n = POOL_THREADS
+    sets = _grad_scratch(T, H, P, n)
+    sink_b, sink_wh, sink_bh = np.zeros((n, 4 * H)), np.zeros((n, H, P)), np.zeros((n, P))
+    unused = np.empty((1, 1))
+    for e in prange(B):
+        i = numba.get_thread_id()
+        firsts[e], seconds[e] = _event_loss_and_grad(
+            e, net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, speed_weight, False, unused,
+            sink_b[i], sink_wh[i], sink_bh[i], True, rec_dz[e], rec_h[e], rec_g[e],
+            _scratch_set(sets, i),
+        )  # fmt: skip
+
+
+@njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
+def _add_records(rec_dz, rec_h, rec_g, firsts, seconds, speed_weight, gb, gwh, gbh):
+    """The records' sums in the serial kernel's order (event by event, step T - 1 down to 0)
+    and with its expressions (`_cell_backward`'s and `_head_backward`'s), so they come out
+    as its bits; returns the summed loss. A function of its own: compiled inside the
+    parallel one, these loops were summed in another order."""
+    B, T = firsts.shape[0], rec_dz.shape[1]
+    total = 0.0
+    for e in range(B):
+        total += firsts[e]
+        if speed_weight > 0.0:
+            total += seconds[e]
+        for t in range(T - 1, -1, -1):
+            dz, h, graw = rec_dz[e, t], rec_h[e, t], rec_g[e, t]
+            for k in range(h.shape[0]):
+                hk = h[k]
+                for j in range(graw.shape[0]):
+                    gwh[k, j] += hk * graw[j]
+            for j in range(graw.shape[0]):
+                gbh[j] += graw[j]
+            for j in range(dz.shape[0]):
+                gb[j] += dz[j]
+    return total
+
+
+_records: list[np.ndarray] = []  # the last call's record arrays, reused (under the lock)
+
+
+def _record_arrays(B: int, T: int, H: int, P: int) -> tuple[np.ndarray, ...]:
+    """Arrays for `_event_records_parallel` [B, T, …], kept from call to call: fresh ones
+    cost a page fault for every 4 kB first written, as much as the events' backward."""
+    shapes = ((B, T, 4 * H), (B, T, H), (B, T, P))
+    if not _records or any(
+        r.shape[0] < B or r.shape[1:] != shape[1:]
+        for r, shape in zip(_records, shapes, strict=True)
+    ):
+        _records[:] = [np.empty(shape, np.float32) for shape in shapes]
+    return tuple(r[:B] for r in _records)
+
+
+def _loss_and_grad_parallel(net, lim, s, v, vl, m, warmup, rmse, speed_weight, gb, gwh, gbh):
+    """`_loss_and_grad` without the gates' weight gradient, its events on Numba's threads;
+    call it holding `_parallel_lock`."""
+    B, T = s.shape
+    rec_dz, rec_h, rec_g = _record_arrays(B, T, gb.shape[0] // 4, gbh.shape[0])
+    firsts, seconds = np.empty(B), np.empty(B)
+    _event_records_parallel(net, lim, s, v, vl, m, warmup, rmse, speed_weight, rec_dz, rec_h,
+                            rec_g, firsts, seconds)  # fmt: skip
+    return _add_records(rec_dz, rec_h, rec_g, firsts, seconds, speed_weight, gb, gwh, gbh)
 
 
 def _f32(x: np.ndarray) -> np.ndarray:
@@ -727,7 +886,7 @@ def rollout(
     out_a, out_p = _outputs(net, B, T)
     hit = np.empty(B, np.int64)
     args = (net, lim, s, v, vl, np.ascontiguousarray(mask, dtype=np.bool_), warmup)
-    if B >= PARALLEL_MIN_BATCH:
+    if _parallel(B):
         with _parallel_lock:
             _rollout_parallel(*args, out_s, out_v, out_a, out_p, hit)
     else:
@@ -771,8 +930,12 @@ def loss_and_grad(
         "b_head": np.zeros(net.bh.shape),
     }
     m = np.ascontiguousarray(mask, dtype=np.bool_)
-    flags = (rmse, float(speed_weight), gate_weights)
-    total = _loss_and_grad(net, lim, s, v, vl, m, warmup, *flags, *grads.values())
+    args = (net, lim, s, v, vl, m, warmup, rmse, float(speed_weight))
+    if not gate_weights and _parallel(s.shape[0], gradient=True):
+        with _parallel_lock:
+            total = _loss_and_grad_parallel(*args, *list(grads.values())[1:])
+    else:
+        total = _loss_and_grad(*args, gate_weights, *grads.values())
     if not gate_weights:
         del grads["w_gates"]
     B = s.shape[0]

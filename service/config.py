@@ -68,6 +68,9 @@ class Settings(BaseSettings):
     # OS priority of those processes (added niceness, 0-19): the serving process's requests
     # get the CPU before an adaptation's inner loop does.
     adapt_nice: int = Field(10, ge=0, le=19)
+    # threads of one adaptation in those processes: its events' backward on this many (the
+    # same delta to the bit); for one worker on an otherwise idle machine, not for several
+    adapt_threads: int = Field(1, ge=1)
     torch_threads: int = 1  # small tensors: one thread per request beats shared threads
     rate_limit: str = "6000/minute"  # per API key ("100/second;6000/minute"); "": none
     # "memory://": per process; "database": token buckets in the service's database, shared

@@ -50,7 +50,12 @@ def build_state(settings: Settings) -> AppState:
     log.info("serving kernels ready", seconds=round(time.perf_counter() - started, 2))
     fleet.sync_fallback(db, registry)  # a fleet re-adaptation under way: the old model too
     jobs = JobRunner(db, settings.job_workers)
-    adapter = AdaptPool(settings.adapt_processes, settings.torch_threads, settings.adapt_nice)
+    adapter = AdaptPool(
+        settings.adapt_processes,
+        settings.torch_threads,
+        settings.adapt_nice,
+        adapt_threads=settings.adapt_threads,
+    )
     adapter.warm_up()
     state = AppState(
         settings=settings,

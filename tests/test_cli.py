@@ -277,3 +277,26 @@ def test_train_reads_its_options_from_a_config_file(tmp_path, synthetic_csv) -> 
     with pytest.raises(SystemExit) as refused:
         main(["train", "--config", str(config)])
     assert refused.value.code == 2
+
+
+def test_training_on_two_threads_writes_the_same_weights(
+    tmp_path, synthetic_csv, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`train --threads 2` runs each inner loop's events on two threads: the same bits."""
+    from metafollower import kernel
+
+    calls = []
+    parallel = kernel._loss_and_grad_parallel
+    monkeypatch.setattr(
+        kernel, "_loss_and_grad_parallel", lambda *a: calls.append(1) or parallel(*a)
+    )
+    weights = {}
+    for threads in (1, 2):
+        out = tmp_path / f"threads{threads}"
+        args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
+        assert main([*args, "--threads", str(threads)]) == 0
+        weights[threads] = (out / "weights.safetensors").read_bytes()
+        if threads == 1:
+            assert not calls
+    assert weights[2] == weights[1]
+    assert calls or kernel.POOL_THREADS == 1  # the threaded kernel ran (with a pool to run on)

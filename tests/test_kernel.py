@@ -306,3 +306,45 @@ def test_a_gradient_without_the_gate_weights_is_the_same_to_the_bit(
     for name, g in some.items():
         assert np.array_equal(g, grads[name]), name
         assert np.abs(g).max() > 0, name
+
+
+@pytest.mark.parametrize(
+    ("kind", "lag", "head"),
+    [("lstm_idm", 0.0, "idm+k_dv"), ("lstm_idm", 0.0, "idm+k_dv+lag"), ("lstm_idm", 0.4, "idm"),
+     ("lstm", 0.0, "idm")],
+)  # fmt: skip
+def test_the_gradient_on_several_threads_is_the_serial_ones_to_the_bit(
+    kind: str, lag: float, head: str, synthetic_events, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The events' backward on Numba's threads, their steps added up on one: the sums come
+    out in the serial kernel's order, so every adaptation serves the same delta either way."""
+    torch.manual_seed(5)
+    model = CarFollower(replace(_config(kind, 1.0, lag, head), hidden=32))
+    batch = Batch.from_events(synthetic_events[:9]).numpy()
+    net = model.compiled_net(to_numpy(_weights(model))).kernel_net()
+    lim = kernel.Limits(float(batch.dt), -9.0, 5.0)
+    arrays = (batch.spacing, batch.follower_speed, batch.leader_speed, batch.mask)
+    calls = {"parallel": 0}
+    parallel = kernel._loss_and_grad_parallel
+
+    def counted(*args):
+        calls["parallel"] += 1
+        return parallel(*args)
+
+    monkeypatch.setattr(kernel, "_loss_and_grad_parallel", counted)
+    for loss in ({"rmse": False}, {"rmse": True, "speed_weight": 0.5}):
+        one, serial = kernel.loss_and_grad(
+            net, lim, *arrays, warmup=model.config.history, gate_weights=False, **loss
+        )
+        with kernel.use_threads(2):
+            many, threaded = kernel.loss_and_grad(
+                net, lim, *arrays, warmup=model.config.history, gate_weights=False, **loss
+            )
+            threads = numba.get_num_threads()
+        assert many == one
+        assert set(threaded) == set(serial) == {"b_gates", "w_head", "b_head"}
+        for name, g in threaded.items():
+            assert np.abs(g).max() > 0, name
+            assert g.tobytes() == serial[name].tobytes(), name
+    assert calls["parallel"] == (2 if threads > 1 else 0)
+    assert not kernel._parallel(9, gradient=True)

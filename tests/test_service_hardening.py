@@ -487,23 +487,28 @@ def test_every_artifact_fault_is_refused_at_activation_and_start_up(
 
 
 def test_an_adaptation_in_a_worker_process_equals_one_in_process(artifact_dir, tmp_path):
-    """The default runs adaptations in a worker process (off the serving process's GIL)."""
+    """The default runs adaptations in a worker process (off the serving process's GIL); one
+    on two threads there serves the very same numbers."""
     events = driver_events(8)
     out = {}
-    for processes in (0, 1):
-        url = f"sqlite:///{tmp_path / f'p{processes}.db'}"
-        s = make_settings(url, artifact_dir, tmp_path, adapt_processes=processes)
+    for processes, threads in ((0, 1), (1, 1), (1, 2)):
+        url = f"sqlite:///{tmp_path / f'p{processes}-{threads}.db'}"
+        s = make_settings(
+            url, artifact_dir, tmp_path, adapt_processes=processes, adapt_threads=threads
+        )
         with TestClient(create_app(s)) as c:
             c.put("/v1/drivers/alice", headers=A)
             body = {"events": [event_json(e) for e in events]}
             assert c.post("/v1/drivers/alice/events", headers=A, json=body).is_success
             r = c.post("/v1/drivers/alice/adapt", headers=A, json={"wait": True})
             assert r.status_code == 200, r.text
-            out[processes] = r.json()
+            out[processes, threads] = r.json()
             p = c.post("/v1/drivers/alice/predict", headers=A, json=history_json(events[0]))
-            assert p.json()["personalized"] is out[processes]["activated"]
-    for key in ("support_loss_before", "support_loss_after", "validation_after", "activated"):
-        assert out[0][key] == pytest.approx(out[1][key], rel=1e-6), key
+            assert p.json()["personalized"] is out[processes, threads]["activated"]
+    keys = ("support_loss_before", "support_loss_after", "validation_after", "activated")
+    for key in keys:
+        assert out[0, 1][key] == pytest.approx(out[1, 1][key], rel=1e-6), key
+        assert out[1, 2][key] == out[1, 1][key], key
 
 
 @settings(

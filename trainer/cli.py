@@ -173,6 +173,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="one rank of torch.distributed (gloo), started by torchrun: each rank computes a "
         "share of every meta-batch; rank 0 writes the artifact",
     )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="the inner loop's gradient on this many threads, each event's backward on one "
+        "(the same artifact to the bit; for a machine that runs nothing else)",
+    )
     _add_train_options(p)
 
     p = sub.add_parser(
@@ -287,6 +294,7 @@ def cmd_synth(args: argparse.Namespace) -> None:
 def cmd_train(args: argparse.Namespace) -> None:
     import torch
 
+    from metafollower import kernel
     from metafollower.artifact import DataSummary
     from metafollower.synthetic import generate
     from trainer.evaluate import preset
@@ -310,15 +318,16 @@ def cmd_train(args: argparse.Namespace) -> None:
         started = time.perf_counter()
         if share.is_main:
             print(f"{summarize(events)['drivers']} drivers, {len(events)} events from {source}")
-        trained = train_network(
-            args.kind,
-            group_by_driver(events),
-            tc,
-            seed=args.seed,
-            pooled_de=base.pooled_de,
-            progress=share.is_main,
-            share=share,
-        )
+        with kernel.use_threads(args.threads):
+            trained = train_network(
+                args.kind,
+                group_by_driver(events),
+                tc,
+                seed=args.seed,
+                pooled_de=base.pooled_de,
+                progress=share.is_main,
+                share=share,
+            )
         share.check_same(trained.model, trained.rates)
     except BaseException:
         share.close(clean=False)  # no barrier: the launcher ends the other ranks

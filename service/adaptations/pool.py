@@ -25,6 +25,7 @@ from concurrent.futures.process import BrokenProcessPool
 
 from sqlalchemy import make_url
 
+from metafollower import kernel
 from metafollower.events import Event
 from service.adaptations.deltas import PackedOutcome, weights_with_delta
 from service.db import Database
@@ -36,8 +37,10 @@ _MODELS: dict[str, ActiveModel] = {}  # in a worker: the artifact it adapts for
 _DATABASES: dict[str, Database] = {}  # in a worker: where it reads events from
 
 
-def _init_worker(threads: int, nice: int, parent: int) -> None:
+def _init_worker(threads: int, nice: int, parent: int, adapt_threads: int = 1) -> None:
     configure_torch(threads)
+    if adapt_threads > 1:
+        kernel.set_threads(adapt_threads)
     if nice > 0:
         os.nice(nice)  # an adaptation yields the cores to the serving process first
     threading.Thread(target=_exit_with, args=(parent,), daemon=True).start()
@@ -100,8 +103,11 @@ def _adapt_stored_in_worker(
 class AdaptPool:
     """`processes` worker processes (spawned lazily; 0: adapt in the calling thread)."""
 
-    def __init__(self, processes: int, torch_threads: int = 1, nice: int = 0):
+    def __init__(
+        self, processes: int, torch_threads: int = 1, nice: int = 0, *, adapt_threads: int = 1
+    ):
         self.processes, self.torch_threads, self.nice = processes, torch_threads, nice
+        self.adapt_threads = adapt_threads  # each adaptation's (`kernel`'s threads)
         self._pool: ProcessPoolExecutor | None = None
         self._lock = threading.Lock()
 
@@ -112,7 +118,7 @@ class AdaptPool:
                     self.processes,
                     mp_context=multiprocessing.get_context("spawn"),  # the server has threads
                     initializer=_init_worker,
-                    initargs=(self.torch_threads, self.nice, os.getpid()),
+                    initargs=(self.torch_threads, self.nice, os.getpid(), self.adapt_threads),
                 )
             return self._pool
 
