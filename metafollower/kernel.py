@@ -22,6 +22,7 @@ import math
 import os
 import threading
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
 from typing import NamedTuple
 
@@ -45,25 +46,27 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 # That pool must not be entered by two threads at once; the serial
 # kernel (every small batch, so every request) needs no lock and lets go of the GIL.
 _parallel_lock = threading.Lock()
-# A small batch's events on those threads too (an adaptation's support: its gradient,
-# `_loss_and_grad_parallel`, the same bits as one thread, and its guard's closed loops): a
-# lone adaptation's latency. Off by default: where processes already fill the cores (the
-# evaluation's jobs, several adaptation workers) it only adds switching.
+# A small batch's events on several threads (an adaptation's support): its gradient without
+# the gate weights (`_loss_and_grad_parallel`: the events shared between Python threads that
+# each run the serial kernel, then one sum in the serial order, so the same bits as one thread)
+# and its guard's closed loops (Numba's pool). For a lone adaptation's latency; off by default:
+# where processes already fill the cores (the evaluation's jobs, several adaptation workers)
+# it only adds switching.
 SMALL_PARALLEL_MIN = 2  # events
 POOL_THREADS: int = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]  # Numba's pool
-_small_parallel = False
+_threads = 1
 
 
 def set_threads(threads: int) -> None:
     """From now on, run a small batch's gradient (without the gate weights) and closed loop
-    on this many of Numba's threads (1: in the calling thread, the default). Numba's count is
-    the calling thread's own."""
-    global _small_parallel
+    on this many threads (1: in the calling thread, the default; at most the cores). Numba's
+    count is the calling thread's own."""
+    global _threads
     if threads < 1:
         raise ValueError("threads must be at least 1")
-    if threads > 1 or _small_parallel:  # (setting the count starts Numba's pool)
+    if threads > 1 or _threads > 1:  # (setting the count starts Numba's pool)
         numba.set_num_threads(min(threads, POOL_THREADS) if threads > 1 else POOL_THREADS)
-    _small_parallel = threads > 1
+    _threads = min(threads, POOL_THREADS)
 
 
 @contextmanager
@@ -77,11 +80,11 @@ def use_threads(threads: int) -> Iterator[None]:
 
 
 def _parallel(batch: int, *, gradient: bool = False) -> bool:
-    """Whether a batch of this many events runs on several of Numba's threads (a gradient
-    only after `set_threads`)."""
+    """Whether a batch of this many events runs on several threads (a gradient, and a small
+    batch's closed loop, only after `set_threads`)."""
     if batch >= PARALLEL_MIN_BATCH and not gradient:
         return True
-    return batch >= SMALL_PARALLEL_MIN and _small_parallel and numba.get_num_threads() > 1
+    return batch >= SMALL_PARALLEL_MIN and _threads > 1 and numba.get_num_threads() > 1
 
 
 # Numba counts the references to each array a function binds (an atomic operation each) and
@@ -792,37 +795,30 @@ def _loss_and_grad(
     return total
 
 
-@njit(cache=True, fastmath=True, error_model="numpy", parallel=True)
-def _event_records_parallel(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, speed_weight,
-                            rec_dz, rec_h, rec_g, firsts, seconds):  # fmt: skip
-    """`_event_loss_and_grad` without the gates' weight gradient on each event, the events on
-    Numba's threads: each step's terms to rec_dz, rec_h, rec_g [B, T, …], each event's loss
-    terms to firsts, seconds [B]; the sums go to a set of throw-away arrays per thread."""
+@njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
+def _event_records(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, speed_weight, rec_dz,
+                   rec_h, rec_g, firsts, seconds):  # fmt: skip
+    """`_event_loss_and_grad` without the gates' weight gradient on each event [B, T]: each
+    step's terms to rec_dz, rec_h, rec_g [B, T, …], each event's loss terms to firsts,
+    seconds [B]; the sums go to throw-away arrays. One thread's share of the events."""
     B, T = obs_s.shape
     H, P = net.b.shape[0] // 4, net.bh.shape[0]
-    # a set per thread, made here: Numba hoists an allocation in the loop's body out of it,
-    # which would make one set shared by every thread
-    n = POOL_THREADS
-    sets = _grad_scratch(T, H, P, n)
-    sink_b, sink_wh, sink_bh = np.zeros((n, 4 * H)), np.zeros((n, H, P)), np.zeros((n, P))
+    scratch = _scratch_set(_grad_scratch(T, H, P, 1), 0)
+    sink_b, sink_wh, sink_bh = np.zeros(4 * H), np.zeros((H, P)), np.zeros(P)
     unused = np.empty((1, 1))
-    for e in prange(B):
-        i = numba.get_thread_id()
+    for e in range(B):
         firsts[e], seconds[e] = _event_loss_and_grad(
             e, net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, speed_weight, False, unused,
-            sink_b[i], sink_wh[i], sink_bh[i], True, rec_dz[e], rec_h[e], rec_g[e],
-            _scratch_set(sets, i),
+            sink_b, sink_wh, sink_bh, True, rec_dz[e], rec_h[e], rec_g[e], scratch,
         )  # fmt: skip
 
 
 @njit(cache=True, fastmath=True, error_model="numpy", nogil=True)
-def _add_records(rec_dz, rec_h, rec_g, firsts, seconds, speed_weight, gb, gwh, gbh):
+def _add_records(rec_dz, rec_h, rec_g, firsts, seconds, speed_weight, gb, gwh, gbh, total):
     """The records' sums in the serial kernel's order (event by event, step T - 1 down to 0)
     and with its expressions (`_cell_backward`'s and `_head_backward`'s), so they come out
-    as its bits; returns the summed loss. A function of its own: compiled inside the
-    parallel one, these loops were summed in another order."""
+    as its bits; returns `total` plus the events' losses, added in the same order."""
     B, T = firsts.shape[0], rec_dz.shape[1]
-    total = 0.0
     for e in range(B):
         total += firsts[e]
         if speed_weight > 0.0:
@@ -840,30 +836,44 @@ def _add_records(rec_dz, rec_h, rec_g, firsts, seconds, speed_weight, gb, gwh, g
     return total
 
 
-_records: list[np.ndarray] = []  # the last call's record arrays, reused (under the lock)
+_NET_ARRAYS = ("w", "b", "wh", "bh", "shift", "scale", "lo", "span")
+_helpers: dict[int, ThreadPoolExecutor] = {}  # by count: the threads besides the caller's
 
 
-def _record_arrays(B: int, T: int, H: int, P: int) -> tuple[np.ndarray, ...]:
-    """Arrays for `_event_records_parallel` [B, T, …], kept from call to call: fresh ones
-    cost a page fault for every 4 kB first written, as much as the events' backward."""
-    shapes = ((B, T, 4 * H), (B, T, H), (B, T, P))
-    if not _records or any(
-        r.shape[0] < B or r.shape[1:] != shape[1:]
-        for r, shape in zip(_records, shapes, strict=True)
-    ):
-        _records[:] = [np.empty(shape, np.float32) for shape in shapes]
-    return tuple(r[:B] for r in _records)
+def _share(net: Net, lim: Limits, arrays: tuple[np.ndarray, ...], warmup: int, rmse: bool,
+           speed_weight: float) -> tuple[np.ndarray, ...]:  # fmt: skip
+    """`_event_records` on one share of the events, with arrays of its own: Numba counts the
+    references to every array the event loop binds, at every step, and two threads counting
+    on the same arrays slowed each other down more than their split sped them up (ablation
+    round 22, where Numba's `prange` did that); returns the records and the loss terms."""
+    own = net._replace(**{name: getattr(net, name).copy() for name in _NET_ARRAYS})
+    s, v, vl, m = (a.copy() for a in arrays)
+    (B, T), H, P = s.shape, net.b.shape[0] // 4, net.bh.shape[0]
+    records = tuple(np.empty(shape, np.float32) for shape in ((B, T, 4 * H), (B, T, H), (B, T, P)))
+    terms = (np.empty(B), np.empty(B))
+    _event_records(*(own, lim, s, v, vl, m, warmup, rmse, speed_weight, *records, *terms))
+    return (*records, *terms)
 
 
 def _loss_and_grad_parallel(net, lim, s, v, vl, m, warmup, rmse, speed_weight, gb, gwh, gbh):
-    """`_loss_and_grad` without the gates' weight gradient, its events on Numba's threads;
-    call it holding `_parallel_lock`."""
-    B, T = s.shape
-    rec_dz, rec_h, rec_g = _record_arrays(B, T, gb.shape[0] // 4, gbh.shape[0])
-    firsts, seconds = np.empty(B), np.empty(B)
-    _event_records_parallel(net, lim, s, v, vl, m, warmup, rmse, speed_weight, rec_dz, rec_h,
-                            rec_g, firsts, seconds)  # fmt: skip
-    return _add_records(rec_dz, rec_h, rec_g, firsts, seconds, speed_weight, gb, gwh, gbh)
+    """`_loss_and_grad` without the gates' weight gradient, its events shared between the
+    calling thread and `_threads - 1` others (each running the serial kernel, which lets go
+    of the GIL); one thread then adds up every share's records, in the events' order."""
+    parts = np.array_split(np.arange(s.shape[0]), min(_threads, s.shape[0]))
+    helpers = _helpers.get(len(parts) - 1)
+    if helpers is None:
+        helpers = _helpers[len(parts) - 1] = ThreadPoolExecutor(len(parts) - 1, "mf-kernel")
+
+    def share(part: np.ndarray) -> tuple[np.ndarray, ...]:
+        sl = slice(part[0], part[-1] + 1)
+        return _share(net, lim, (s[sl], v[sl], vl[sl], m[sl]), warmup, rmse, speed_weight)
+
+    others = [helpers.submit(share, part) for part in parts[1:]]
+    shares = [share(parts[0]), *(f.result() for f in others)]
+    total = 0.0
+    for records in shares:  # in the events' order
+        total = _add_records(*(*records, speed_weight, gb, gwh, gbh, total))
+    return total
 
 
 def _f32(x: np.ndarray) -> np.ndarray:
@@ -932,8 +942,7 @@ def loss_and_grad(
     m = np.ascontiguousarray(mask, dtype=np.bool_)
     args = (net, lim, s, v, vl, m, warmup, rmse, float(speed_weight))
     if not gate_weights and _parallel(s.shape[0], gradient=True):
-        with _parallel_lock:
-            total = _loss_and_grad_parallel(*args, *list(grads.values())[1:])
+        total = _loss_and_grad_parallel(*args, *list(grads.values())[1:])
     else:
         total = _loss_and_grad(*args, gate_weights, *grads.values())
     if not gate_weights:

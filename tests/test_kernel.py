@@ -316,8 +316,9 @@ def test_a_gradient_without_the_gate_weights_is_the_same_to_the_bit(
 def test_the_gradient_on_several_threads_is_the_serial_ones_to_the_bit(
     kind: str, lag: float, head: str, synthetic_events, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The events' backward on Numba's threads, their steps added up on one: the sums come
-    out in the serial kernel's order, so every adaptation serves the same delta either way."""
+    """The events' backward shared between threads, their steps added up on one: the sums
+    come out in the serial kernel's order, so every adaptation serves the same delta either
+    way."""
     torch.manual_seed(5)
     model = CarFollower(replace(_config(kind, 1.0, lag, head), hidden=32))
     batch = Batch.from_events(synthetic_events[:9]).numpy()
