@@ -590,37 +590,29 @@ def _observed_parallel(net, obs_s, obs_v, obs_vl, out_a, out_p):
 
 
 @_inline
-def _grad_scratch(T, H, P, n):
-    """n sets of one event's records for `_event_loss_and_grad`, each set's arrays at [i] of
-    these (`_scratch_set`): XH's first row and C's stay 0 (h_0, c_0), and an event writes
-    every other record before it reads it, so a set serves one event after another."""
+def _grad_scratch(T, H, P):
+    """One event's records for `_event_loss_and_grad`: XH's first row and C's stay 0 (h_0,
+    c_0), and an event writes every other record before it reads it, so one set serves one
+    event after another."""
     return (
-        np.zeros((n, T + 1, 3 + H), np.float32),  # XH: the input [x, h_prev]; h_t = XH[t + 1, 3:]
-        np.zeros((n, T + 1, H), np.float32),  # C[t] = c before step t
-        np.empty((n, T, 4 * H), np.float32),  # G: gate activations i, f, o, g
-        np.empty((n, T, H), np.float32),  # TC: tanh(c) after step t
-        np.empty((n, T, P), np.float32),  # ACT: head activations, sigmoid(raw) or tanh(raw)
-        np.zeros((n, T, P), np.float32),  # PP: head parameters (lstm_idm)
-        np.empty((n, T), np.float32),  # S: the state each step reads
-        np.empty((n, T), np.float32),  # V
-        np.empty((n, 4 * H), np.float32),  # dz
-        np.empty((n, H), np.float32),  # gh
-        np.empty((n, H), np.float32),  # gc
-        np.empty((n, P), np.float32),  # graw
+        np.zeros((T + 1, 3 + H), np.float32),  # XH: the input [x, h_prev]; h_t = XH[t + 1, 3:]
+        np.zeros((T + 1, H), np.float32),  # C[t] = c before step t
+        np.empty((T, 4 * H), np.float32),  # G: gate activations i, f, o, g
+        np.empty((T, H), np.float32),  # TC: tanh(c) after step t
+        np.empty((T, P), np.float32),  # ACT: head activations, sigmoid(raw) or tanh(raw)
+        np.zeros((T, P), np.float32),  # PP: head parameters (lstm_idm)
+        np.empty(T, np.float32),  # S: the state each step reads
+        np.empty(T, np.float32),  # V
+        np.empty(4 * H, np.float32),  # dz
+        np.empty(H, np.float32),  # gh
+        np.empty(H, np.float32),  # gc
+        np.empty(P, np.float32),  # graw
         # the lag's records: each step's gain (not `gain`: that name holds the relative-speed
         # flag), the law's acceleration and the applied one it moved from
-        np.ones((n, T), np.float32),  # LG
-        np.zeros((n, T), np.float32),  # LAW
-        np.zeros((n, T), np.float32),  # PREV
+        np.ones(T, np.float32),  # LG
+        np.zeros(T, np.float32),  # LAW
+        np.zeros(T, np.float32),  # PREV
     )
-
-
-@_inline
-def _scratch_set(sets, i):
-    """Set i of `_grad_scratch`'s arrays."""
-    XH, C, G, TC, ACT, PP, S, V, dz, gh, gc, graw, LG, LAW, PREV = sets
-    return (XH[i], C[i], G[i], TC[i], ACT[i], PP[i], S[i], V[i], dz[i], gh[i], gc[i], graw[i],
-            LG[i], LAW[i], PREV[i])  # fmt: skip
 
 
 @_inline
@@ -781,7 +773,7 @@ def _loss_and_grad(
     """
     B, T = obs_s.shape
     H, P = net.b.shape[0] // 4, net.bh.shape[0]
-    scratch = _scratch_set(_grad_scratch(T, H, P, 1), 0)
+    scratch = _grad_scratch(T, H, P)
     unused = np.empty((1, 1), np.float32)  # no records
     total = 0.0
     for e in range(B):
@@ -803,7 +795,7 @@ def _event_records(net, lim, obs_s, obs_v, obs_vl, mask, warmup, rmse, speed_wei
     seconds [B]; the sums go to throw-away arrays. One thread's share of the events."""
     B, T = obs_s.shape
     H, P = net.b.shape[0] // 4, net.bh.shape[0]
-    scratch = _scratch_set(_grad_scratch(T, H, P, 1), 0)
+    scratch = _grad_scratch(T, H, P)
     sink_b, sink_wh, sink_bh = np.zeros(4 * H), np.zeros((H, P)), np.zeros(P)
     unused = np.empty((1, 1))
     for e in range(B):
