@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import time
 from collections.abc import Callable
 from dataclasses import replace
@@ -23,7 +24,7 @@ from metafollower.backend import to_numpy
 from metafollower.events import Event, group_by_driver, read_events
 from metafollower.idm import unsquash
 from metafollower.model import LEARNED_LAG, CarFollower, static_params
-from metafollower.personalize import Adapter, adaptation_batch
+from metafollower.personalize import Adapter, adaptation_batch, split_for_guard, windows_batch
 from metafollower.simulate import Batch, spacing_mse, speed_mse
 from trainer.evaluate import EvalConfig, Split, steps_at_bounds, vehicle_folds, vehicle_of
 from trainer.report import code_version
@@ -55,7 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         help="test-time only: NAME:field=JSON,... overrides of the trained AdaptConfig "
         '(rates="start" ignores the learned rates; lag_rate=X multiplies a learned lag\'s '
-        'learned rate by X; lag_search="speed" or "spacing" then sets the learned lag to the '
+        "learned rate by X; rate_scale=X multiplies every inner rate by X; choose=[1,4] adapts "
+        "with each rate scale and serves the accepted delta with the lowest held-out error; "
+        "extrapolate=[1,2,4] serves start + c × delta for the c (or the start) with the lowest "
+        'held-out error; lag_search="speed" or "spacing" then sets the learned lag to the '
         "grid value whose support rollout fits that best; oracle=true adapts on the query events "
         "themselves, all of them, none held out, and scores the delta unguarded: the most that "
         "subspace and those steps can fit, a ceiling, not a result; rolling=K splits each query "
@@ -91,7 +95,7 @@ def main() -> None:
     over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in args.adapt)}
     tc = replace(tc, adapt=replace(tc.adapt, **over))
     specs = [_variant(spec, tc.adapt) for spec in args.variant]
-    for name, (_, learned, lag_rate, search, _, _) in specs:  # refused before any data is read
+    for name, (_, learned, lag_rate, search, *_) in specs:  # refused before any data is read
         if lag_rate != 1.0 and not (learned and tc.learned_lag and tc.adapt.learned_lr):
             p.error(f"--variant {name}: lag_rate scales a learned lag's learned rate")
         if search is not None and (search not in LAG_FITS or not tc.learned_lag):
@@ -115,14 +119,22 @@ def main() -> None:
     model, start = adapter.model, adapter.start
     options = dict(specs)
     variants: dict[str, Adapter] = {}
-    for name, (config, learned, lag_rate, _, mode, _) in specs:  # another inner loop
+    choices: dict[str, list[Adapter]] = {}
+    for name, (config, learned, lag_rate, _, mode, _, rate_scale, choose, _) in specs:
         if mode == "oracle" or (isinstance(mode, tuple) and mode[0] == "crossfit"):
             config = replace(config, validation_share=0.0, max_events=ORACLE_EVENTS)
         rates = trained.inner_lrs if learned else None
         if rates is not None and lag_rate != 1.0:
             rates = dict(rates, b_head=rates["b_head"].clone())
             rates["b_head"][model.config.lag_index] *= lag_rate
+        if rate_scale != 1.0:
+            if rates is None:
+                config = replace(config, lr=config.lr * rate_scale)
+            else:
+                rates = {k: v * rate_scale for k, v in rates.items()}
         variants[name] = Adapter(model, start, config, rates)
+        if choose:
+            choices[name] = [_scaled(variants[name], scale) for scale in choose]
     rows: dict[str, list[float]] = {"start": [], "personalised": [], "unguarded": []}
     rows |= {f"personalised[{name}]": [] for name in variants}
     at_bound: list[tuple[int, np.ndarray]] = []
@@ -176,6 +188,13 @@ def main() -> None:
                     score(apply_delta(start, varied.personalize(query).delta))
                 )
                 continue
+            if name in choices:
+                rows[f"personalised[{name}]"].append(score(_chosen(choices[name], support)))
+                continue
+            if options[name].extrapolate:
+                params = _extrapolated(varied, support, options[name].extrapolate)
+                rows[f"personalised[{name}]"].append(score(params))
+                continue
             params = _served(varied, support, serve)
             if search is not None:
                 batch = adaptation_batch(support, model.config, varied.config)
@@ -225,6 +244,9 @@ class Variant(NamedTuple):
     search: str | None  # the lag search's fit, or None
     mode: Mode
     serve: Serve
+    rate_scale: float  # factor on every inner rate (learned or not)
+    choose: tuple[float, ...]  # rate scales to adapt with, the held-out quarter choosing one
+    extrapolate: tuple[float, ...]  # factors on the delta, the held-out quarter choosing one
 
 
 ORACLE_EVENTS = 10_000  # an oracle variant's inner loop reads every query window
@@ -233,9 +255,13 @@ ORACLE_EVENTS = 10_000  # an oracle variant's inner loop reads every query windo
 def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
     """'NAME:k=v,k=v' -> (NAME, the trained config with those fields and the variant's options)."""
     name, _, body = spec.partition(":")
-    over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in body.split(",") if a)}
+    fields = re.split(r",(?![^\[]*\])", body)  # a JSON list's commas stay in its value
+    over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in fields if a)}
     learned = over.pop("rates", "learned") != "start"
     lag_rate = float(over.pop("lag_rate", 1.0))
+    rate_scale = float(over.pop("rate_scale", 1.0))
+    choose = tuple(float(x) for x in over.pop("choose", ()))
+    extrapolate = tuple(float(x) for x in over.pop("extrapolate", ()))
     search = over.pop("lag_search", None)
     oracle, chunks = bool(over.pop("oracle", False)), over.pop("rolling", None)
     cross, matched = over.pop("crossfit", None), over.pop("matched", None)
@@ -257,7 +283,56 @@ def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
     config = replace(base, **over)
     if not learned:
         config = replace(config, learned_lr=False)
-    return name, Variant(config, learned, lag_rate, search, mode, serve)
+    if (choose or extrapolate) and (mode is not None or serve != "guarded"):
+        raise ValueError(f"variant {name}: choose and extrapolate adapt on the support, guarded")
+    if choose and extrapolate:
+        raise ValueError(f"variant {name}: one of choose, extrapolate, not both")
+    return name, Variant(
+        config, learned, lag_rate, search, mode, serve, rate_scale, choose, extrapolate
+    )
+
+
+def _scaled(adapter: Adapter, scale: float) -> Adapter:
+    """The adapter with every inner rate multiplied by `scale`."""
+    if adapter.rates is None:
+        return replace(adapter, config=replace(adapter.config, lr=adapter.config.lr * scale))
+    return replace(adapter, rates={k: v * scale for k, v in adapter.rates.items()})
+
+
+def _chosen(adapters: list[Adapter], events: list[Event]) -> dict[str, torch.Tensor]:
+    """Of the guard-accepted deltas, the one with the lowest held-out error; else the start."""
+    outcomes = [a.personalize(events) for a in adapters]
+    accepted = [(o.validation_after, i) for i, o in enumerate(outcomes) if o.activated]
+    if not accepted:
+        return adapters[0].start
+    return outcomes[min((e, i) for e, i in accepted if e is not None)[1]].params
+
+
+def _extrapolated(
+    adapter: Adapter, events: list[Event], factors: tuple[float, ...]
+) -> dict[str, torch.Tensor]:
+    """start + c × delta for the c of `factors` with the lowest held-out error, if the guard
+    accepts it (its tolerance over the start's error), else the start: a line search along
+    the adapted delta, judged on the guard's held-out events."""
+    outcome = adapter.personalize(events)
+    _, held_out = split_for_guard(events, adapter.config.validation_share)
+    batch = windows_batch(held_out, adapter.model.config, cap=adapter.config.max_events)
+    if batch is None:
+        return adapter.start
+    arrays = batch.numpy()
+
+    def error(params: dict[str, torch.Tensor]) -> float:
+        net = adapter.model.compiled_net(to_numpy(params))
+        return float(spacing_mse(net.rollout(arrays), arrays).mean())
+
+    candidates = [
+        apply_delta(adapter.start, {k: factor * v for k, v in outcome.delta.items()})
+        for factor in factors
+    ]
+    errors = [error(p) for p in candidates]
+    best = int(np.argmin(errors))
+    limit = error(adapter.start) * (1.0 + adapter.config.guard_tolerance)
+    return candidates[best] if errors[best] < limit else adapter.start
 
 
 def _served(adapter: Adapter, events: list[Event], serve: Serve) -> dict[str, torch.Tensor]:
