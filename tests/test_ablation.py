@@ -26,7 +26,7 @@ def test_an_oracle_variant_is_flagged_and_keeps_its_other_fields() -> None:
     assert _variant("cross:crossfit=4", AdaptConfig())[1].mode == ("crossfit", 4)
     free = _variant("free:rolling=8,unguarded=true", AdaptConfig())[1]
     assert (free.mode, free.serve) == (("rolling", 8), "unguarded")
-    assert _variant("x:unguarded=true", AdaptConfig())[1][4:] == (None, "unguarded")
+    assert _variant("x:unguarded=true", AdaptConfig())[1][4:6] == (None, "unguarded")
     assert _variant("x:refit=true", AdaptConfig())[1].serve == "refit"
     with pytest.raises(ValueError, match="not both"):
         _variant("x:oracle=true,rolling=4", AdaptConfig())
@@ -77,7 +77,7 @@ def test_matched_support_is_the_events_nearest_in_what_is_known_before_predictin
     nearest = nearest_in([event(v, v) for v in (10, 25, 10, 25, 25, 10)], history=10)
     assert nearest(event(24, 0.0), 3) == (1, 3, 4)
     assert nearest(event(11, 40.0), 2) == (0, 2)
-    assert _variant("m:matched=12,refit=true", AdaptConfig())[1][4:] == (("matched", 12), "refit")
+    assert _variant("m:matched=12,refit=true", AdaptConfig())[1][4:6] == (("matched", 12), "refit")
 
 
 def test_a_lag_rate_variant_without_a_learned_lag_is_refused_at_once(monkeypatch) -> None:
@@ -123,3 +123,48 @@ def test_the_lag_search_finds_the_lag_that_made_the_data(synthetic_events) -> No
     assert static_params(model, start)["lag"] == pytest.approx(0.5, rel=1e-4)
     found = _searched_lag(model, start, observed, "speed")
     assert static_params(model, found)["lag"] == pytest.approx(1.2, rel=1e-4)
+
+
+def test_rate_scale_choose_and_extrapolate_variants_parse_and_refuse_what_they_cannot() -> None:
+    _, scaled = _variant("x:rate_scale=2,steps=3", AdaptConfig())
+    assert (scaled.rate_scale, scaled.config.steps, scaled.choose) == (2.0, 3, ())
+    _, chosen = _variant("x:choose=[1,4],steps=3", AdaptConfig())  # the list's comma stays
+    assert (chosen.choose, chosen.config.steps) == ((1.0, 4.0), 3)
+    assert _variant("x:extrapolate=[0.5,2]", AdaptConfig())[1].extrapolate == (0.5, 2.0)
+    with pytest.raises(ValueError, match="on the support, guarded"):
+        _variant("x:choose=[1,2],rolling=4", AdaptConfig())
+    with pytest.raises(ValueError, match="not both"):
+        _variant("x:choose=[1,2],extrapolate=[2]", AdaptConfig())
+
+
+def test_the_held_out_choices_reduce_to_the_guard_with_one_candidate(synthetic_events) -> None:
+    """choose=[1] and extrapolate=[1] serve what the guard serves; a rate scale scales every
+    rate; a factor the held-out events prefer over 1 is served as start + c × delta."""
+    import torch
+
+    from bench.ablation import _chosen, _extrapolated, _scaled, _served
+    from metafollower.adapt import apply_delta
+    from metafollower.model import CarFollower, ModelConfig
+    from metafollower.personalize import Adapter, _loss, split_for_guard, start_of, windows_batch
+
+    torch.manual_seed(3)
+    model = CarFollower(ModelConfig(hidden=8))
+    rates = {"b_head": torch.full((model.config.head_size,), 1e-2)}
+    config = AdaptConfig(scope="bias", steps=3, learned_lr=True, guard_tolerance=1e9)
+    adapter = Adapter(model, start_of(model), config, rates)
+    events = synthetic_events[:8]
+    guarded = _served(adapter, events, "guarded")["b_head"]
+    assert torch.equal(_chosen([_scaled(adapter, 1.0)], events)["b_head"], guarded)
+    assert torch.allclose(_extrapolated(adapter, events, (1.0,))["b_head"], guarded, atol=1e-7)
+    assert torch.equal(_scaled(adapter, 4.0).rates["b_head"], 4.0 * rates["b_head"])
+    fitted = adapter.personalize(events).delta
+    held_out = windows_batch(split_for_guard(events, config.validation_share)[1], model.config,
+                             cap=config.max_events)  # fmt: skip
+    factors = (1.0, 3.0)
+    errors = [_loss(model, apply_delta(adapter.start, {"b_head": c * fitted["b_head"]}), held_out)
+              for c in factors]  # fmt: skip
+    assert errors[0] != errors[1]
+    best = factors[errors.index(min(errors))]
+    served = _extrapolated(adapter, events, factors)["b_head"]
+    expected = adapter.start["b_head"] + best * fitted["b_head"]
+    assert torch.allclose(served, expected, atol=1e-6)
