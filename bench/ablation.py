@@ -58,8 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
         '(rates="start" ignores the learned rates; lag_rate=X multiplies a learned lag\'s '
         "learned rate by X; rate_scale=X multiplies every inner rate by X; choose=[1,4] adapts "
         "with each rate scale and serves the accepted delta with the lowest held-out error; "
-        "extrapolate=[1,2,4] serves start + c × delta for the c (or the start) with the lowest "
-        'held-out error; lag_search="speed" or "spacing" then sets the learned lag to the '
+        "extrapolate=[1,2,4] serves start + c × delta for the c with the lowest held-out "
+        "error if the guard accepts it over the start; "
+        'lag_search="speed" or "spacing" then sets the learned lag to the '
         "grid value whose support rollout fits that best; oracle=true adapts on the query events "
         "themselves, all of them, none held out, and scores the delta unguarded: the most that "
         "subspace and those steps can fit, a ceiling, not a result; rolling=K splits each query "
