@@ -128,12 +128,7 @@ def main() -> None:
         if rates is not None and lag_rate != 1.0:
             rates = dict(rates, b_head=rates["b_head"].clone())
             rates["b_head"][model.config.lag_index] *= lag_rate
-        if rate_scale != 1.0:
-            if rates is None:
-                config = replace(config, lr=config.lr * rate_scale)
-            else:
-                rates = {k: v * rate_scale for k, v in rates.items()}
-        variants[name] = Adapter(model, start, config, rates)
+        variants[name] = _scaled(Adapter(model, start, config, rates), rate_scale)
         if choose:
             choices[name] = [_scaled(variants[name], scale) for scale in choose]
     rows: dict[str, list[float]] = {"start": [], "personalised": [], "unguarded": []}
@@ -295,6 +290,8 @@ def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
 
 def _scaled(adapter: Adapter, scale: float) -> Adapter:
     """The adapter with every inner rate multiplied by `scale`."""
+    if scale == 1.0:
+        return adapter
     if adapter.rates is None:
         return replace(adapter, config=replace(adapter.config, lr=adapter.config.lr * scale))
     return replace(adapter, rates={k: v * scale for k, v in adapter.rates.items()})
