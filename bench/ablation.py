@@ -60,6 +60,9 @@ def build_parser() -> argparse.ArgumentParser:
         "with each rate scale and serves the accepted delta with the lowest held-out error; "
         "extrapolate=[1,2,4] serves start + c × delta for the c with the lowest held-out "
         "error if the guard accepts it over the start; "
+        'head_scale={"T":2} multiplies the learned rate of those head parameters; '
+        "distance_scale=X multiplies each driver's rates by its start RMSE on the support over "
+        "the training drivers' median, clipped to [1, X]; "
         'lag_search="speed" or "spacing" then sets the learned lag to the '
         "grid value whose support rollout fits that best; oracle=true adapts on the query events "
         "themselves, all of them, none held out, and scores the delta unguarded: the most that "
@@ -121,16 +124,25 @@ def main() -> None:
     options = dict(specs)
     variants: dict[str, Adapter] = {}
     choices: dict[str, list[Adapter]] = {}
-    for name, (config, learned, lag_rate, _, mode, _, rate_scale, choose, _) in specs:
+    for name, spec in specs:
+        config, learned, lag_rate, mode = spec.config, spec.learned, spec.lag_rate, spec.mode
         if mode == "oracle" or (isinstance(mode, tuple) and mode[0] == "crossfit"):
             config = replace(config, validation_share=0.0, max_events=ORACLE_EVENTS)
         rates = trained.inner_lrs if learned else None
         if rates is not None and lag_rate != 1.0:
             rates = dict(rates, b_head=rates["b_head"].clone())
             rates["b_head"][model.config.lag_index] *= lag_rate
-        variants[name] = _scaled(Adapter(model, start, config, rates), rate_scale)
-        if choose:
-            choices[name] = [_scaled(variants[name], scale) for scale in choose]
+        adapter_v = _scaled(Adapter(model, start, config, rates), spec.rate_scale)
+        variants[name] = _head_scaled(adapter_v, spec.head_scale)
+        if spec.choose:
+            choices[name] = [_scaled(variants[name], scale) for scale in spec.choose]
+    # the training drivers' median start loss: how far a typical driver is from the start
+    reference = (
+        float(np.nanmedian([start_loss(adapter, split_support_query(evs)[0]) or np.nan
+                            for evs in split.train.values()]))
+        if any(o.distance_scale > 1.0 for _, o in specs) else float("nan")
+    )  # fmt: skip
+    factors: dict[str, dict[str, float]] = {}
     rows: dict[str, list[float]] = {"start": [], "personalised": [], "unguarded": []}
     rows |= {f"personalised[{name}]": [] for name in variants}
     at_bound: list[tuple[int, np.ndarray]] = []
@@ -191,6 +203,11 @@ def main() -> None:
                 params = _extrapolated(varied, support, options[name].extrapolate)
                 rows[f"personalised[{name}]"].append(score(params))
                 continue
+            cap = options[name].distance_scale
+            if cap > 1.0:
+                factor = distance_factor(start_loss(varied, support), reference, cap)
+                factors.setdefault(name, {})[evs[0].driver_id] = factor
+                varied = _scaled(varied, factor)
             params = _served(varied, support, serve)
             if search is not None:
                 batch = adaptation_batch(support, model.config, varied.config)
@@ -215,6 +232,8 @@ def main() -> None:
         **{f"{k}_median": float(np.median(v)) for k, v in rows.items()},
         "per_driver": {k: dict(zip(split.test, v, strict=True)) for k, v in rows.items()},
         "static_params": own,
+        "distance_reference": reference if factors else None,
+        "distance_factors": factors or None,
         "head_rates": (  # the learned inner rates of the head's bias, by head parameter
             dict(zip(model.config.param_names, trained.inner_lrs["b_head"].tolist(), strict=True))
             if trained.inner_lrs is not None and "b_head" in trained.inner_lrs else None
@@ -243,6 +262,8 @@ class Variant(NamedTuple):
     rate_scale: float  # factor on every inner rate (learned or not)
     choose: tuple[float, ...]  # rate scales to adapt with, the held-out quarter choosing one
     extrapolate: tuple[float, ...]  # factors on the delta, the held-out quarter choosing one
+    head_scale: dict[str, float]  # factor on the learned inner rate of named head parameters
+    distance_scale: float  # > 1: each driver's rates × clip(√(its start loss / reference), 1, X)
 
 
 ORACLE_EVENTS = 10_000  # an oracle variant's inner loop reads every query window
@@ -251,13 +272,15 @@ ORACLE_EVENTS = 10_000  # an oracle variant's inner loop reads every query windo
 def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
     """'NAME:k=v,k=v' -> (NAME, the trained config with those fields and the variant's options)."""
     name, _, body = spec.partition(":")
-    fields = re.split(r",(?![^\[]*\])", body)  # a JSON list's commas stay in its value
+    fields = re.split(r",(?![^\[{]*[\]}])", body)  # a JSON list's or object's commas stay
     over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in fields if a)}
     learned = over.pop("rates", "learned") != "start"
     lag_rate = float(over.pop("lag_rate", 1.0))
     rate_scale = float(over.pop("rate_scale", 1.0))
     choose = tuple(float(x) for x in over.pop("choose", ()))
     extrapolate = tuple(float(x) for x in over.pop("extrapolate", ()))
+    head_scale = {str(k): float(v) for k, v in over.pop("head_scale", {}).items()}
+    distance_scale = float(over.pop("distance_scale", 1.0))
     search = over.pop("lag_search", None)
     oracle, chunks = bool(over.pop("oracle", False)), over.pop("rolling", None)
     cross, matched = over.pop("crossfit", None), over.pop("matched", None)
@@ -283,9 +306,14 @@ def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
         raise ValueError(f"variant {name}: choose and extrapolate adapt on the support, guarded")
     if choose and extrapolate:
         raise ValueError(f"variant {name}: one of choose, extrapolate, not both")
+    if head_scale and not (learned and config.learned_lr):
+        raise ValueError(f"variant {name}: head_scale scales learned rates")
+    if distance_scale < 1.0 or (distance_scale > 1.0 and (mode is not None or choose)):
+        raise ValueError(f"variant {name}: distance_scale is a cap ≥ 1, on the support alone")
     return name, Variant(
-        config, learned, lag_rate, search, mode, serve, rate_scale, choose, extrapolate
-    )
+        config, learned, lag_rate, search, mode, serve, rate_scale, choose, extrapolate,
+        head_scale, distance_scale,
+    )  # fmt: skip
 
 
 def _scaled(adapter: Adapter, scale: float) -> Adapter:
@@ -295,6 +323,39 @@ def _scaled(adapter: Adapter, scale: float) -> Adapter:
     if adapter.rates is None:
         return replace(adapter, config=replace(adapter.config, lr=adapter.config.lr * scale))
     return replace(adapter, rates={k: v * scale for k, v in adapter.rates.items()})
+
+
+def _head_scaled(adapter: Adapter, factors: dict[str, float]) -> Adapter:
+    """The adapter with the learned inner rate of each named head parameter × its factor."""
+    if not factors:
+        return adapter
+    assert adapter.rates is not None  # refused at parsing otherwise
+    names = adapter.model.config.param_names
+    unknown = sorted(set(factors) - set(names))
+    if unknown:
+        raise ValueError(f"head_scale: no head parameter {unknown}; the head has {names}")
+    head = adapter.rates["b_head"].clone()
+    for k, factor in factors.items():
+        head[names.index(k)] *= factor
+    return replace(adapter, rates=dict(adapter.rates, b_head=head))
+
+
+def start_loss(adapter: Adapter, events: list[Event]) -> float | None:
+    """The start's spacing MSE on the support the inner loop would read (None: no window)."""
+    batch = adaptation_batch(events, adapter.model.config, adapter.config)
+    if batch is None:
+        return None
+    arrays = batch.numpy()
+    net = adapter.model.compiled_net(to_numpy(adapter.start))
+    return float(spacing_mse(net.rollout(arrays), arrays).mean())
+
+
+def distance_factor(loss: float | None, reference: float, cap: float) -> float:
+    """How much longer a driver's inner step is: its start RMSE over the training drivers'
+    median, clipped to [1, cap]; 1 where nothing is known."""
+    if loss is None or not reference > 0 or not np.isfinite(loss):
+        return 1.0
+    return float(np.clip(np.sqrt(loss / reference), 1.0, cap))
 
 
 def _chosen(adapters: list[Adapter], events: list[Event]) -> dict[str, torch.Tensor]:

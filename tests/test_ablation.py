@@ -168,3 +168,40 @@ def test_the_held_out_choices_reduce_to_the_guard_with_one_candidate(synthetic_e
     served = _extrapolated(adapter, events, factors)["b_head"]
     expected = adapter.start["b_head"] + best * fitted["b_head"]
     assert torch.allclose(served, expected, atol=1e-6)
+
+
+def test_head_scale_and_distance_scale_variants_parse_and_refuse_what_they_cannot() -> None:
+    _, v = _variant('x:head_scale={"T":2,"s0":3},steps=3', AdaptConfig(learned_lr=True))
+    assert (v.head_scale, v.config.steps) == ({"T": 2.0, "s0": 3.0}, 3)  # the object's comma stays
+    assert _variant("x:distance_scale=4", AdaptConfig())[1].distance_scale == 4.0
+    with pytest.raises(ValueError, match="scales learned rates"):
+        _variant('x:head_scale={"T":2}', AdaptConfig(learned_lr=False))
+    with pytest.raises(ValueError, match="a cap ≥ 1"):
+        _variant("x:distance_scale=0.5", AdaptConfig())
+    with pytest.raises(ValueError, match="on the support alone"):
+        _variant("x:distance_scale=2,rolling=4", AdaptConfig())
+
+
+def test_head_scale_scales_the_named_rates_only_and_distance_factor_clips() -> None:
+    import math
+
+    import torch
+
+    from bench.ablation import _head_scaled, distance_factor
+    from metafollower.model import CarFollower, ModelConfig
+    from metafollower.personalize import Adapter, start_of
+
+    model = CarFollower(ModelConfig(hidden=8))
+    rates = {"b_head": torch.linspace(1e-3, 1e-2, model.config.head_size)}
+    adapter = Adapter(model, start_of(model), AdaptConfig(scope="bias", learned_lr=True), rates)
+    head = _head_scaled(adapter, {"T": 2.0}).rates["b_head"]
+    t = model.config.param_names.index("T")
+    expected = rates["b_head"].clone()
+    expected[t] *= 2.0
+    assert torch.equal(head, expected) and torch.equal(adapter.rates["b_head"], rates["b_head"])
+    with pytest.raises(ValueError, match="no head parameter"):
+        _head_scaled(adapter, {"tau": 2.0})
+    assert distance_factor(16.0, 4.0, 4.0) == 2.0  # RMSE twice the median's
+    assert distance_factor(1.0, 4.0, 4.0) == 1.0  # nearer than the median: the learned rates
+    assert distance_factor(400.0, 4.0, 4.0) == 4.0  # capped
+    assert distance_factor(None, 4.0, 4.0) == distance_factor(math.inf, 4.0, 4.0) == 1.0
