@@ -24,7 +24,13 @@ from metafollower.backend import to_numpy
 from metafollower.events import Event, group_by_driver, read_events
 from metafollower.idm import unsquash
 from metafollower.model import LEARNED_LAG, CarFollower, static_params
-from metafollower.personalize import Adapter, adaptation_batch, split_for_guard, windows_batch
+from metafollower.personalize import (
+    Adapter,
+    _loss,
+    adaptation_batch,
+    split_for_guard,
+    windows_batch,
+)
 from metafollower.simulate import Batch, spacing_mse, speed_mse
 from trainer.evaluate import EvalConfig, Split, steps_at_bounds, vehicle_folds, vehicle_of
 from trainer.report import code_version
@@ -343,11 +349,7 @@ def _head_scaled(adapter: Adapter, factors: dict[str, float]) -> Adapter:
 def start_loss(adapter: Adapter, events: list[Event]) -> float | None:
     """The start's spacing MSE on the support the inner loop would read (None: no window)."""
     batch = adaptation_batch(events, adapter.model.config, adapter.config)
-    if batch is None:
-        return None
-    arrays = batch.numpy()
-    net = adapter.model.compiled_net(to_numpy(adapter.start))
-    return float(spacing_mse(net.rollout(arrays), arrays).mean())
+    return None if batch is None else _loss(adapter.model, adapter.start, batch)
 
 
 def distance_factor(loss: float | None, reference: float, cap: float) -> float:
