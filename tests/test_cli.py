@@ -154,7 +154,8 @@ def test_synthetic_drivers_join_meta_training_only(tmp_path, synthetic_csv) -> N
     added = synthetic_drivers(TrainConfig(synthetic_drivers=3, synthetic_events=5), real, seed=1)
     assert len(added) == 3 and set(added).isdisjoint(group_by_driver(real))
     assert {(e.dt, len(e)) for evs in added.values() for e in evs} == {(real[0].dt, len(real[0]))}
-    assert synthetic_drivers(TrainConfig(), real, seed=1) == {}
+    assert synthetic_drivers(TrainConfig(synthetic_drivers=0), real, seed=1) == {}
+    assert len(synthetic_drivers(TrainConfig(synthetic_events=5), real, seed=1)) == 2  # default
     out = tmp_path / "artifact"
     args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
     assert main([*args, "--synthetic-drivers", "3"]) == 0

@@ -82,7 +82,7 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--synthetic-drivers",
         type=int,
-        help="synthetic IDM drivers (T 0.8–2.5 s) added to the meta-train drivers (0)",
+        help="synthetic IDM drivers (T 0.8–2.5 s) added to the meta-train drivers (2; 0: none)",
     )
     g.add_argument(
         "--synthetic-lags",
@@ -486,11 +486,15 @@ def cmd_subset(args: argparse.Namespace) -> None:
 
 
 def cmd_identify(args: argparse.Namespace) -> None:
+    from dataclasses import replace
+
     from trainer.evaluate import preset
     from trainer.identification import IdentificationConfig, markdown, run_identification
     from trainer.report import code_version
 
     base = preset(quick=args.quick)
+    # its training drivers are synthetic IDM drivers already: no prior to add to them
+    base = replace(base, train=replace(base.train, synthetic_drivers=0))
     config = IdentificationConfig(
         train_drivers=args.train_drivers,
         test_drivers=args.test_drivers,

@@ -105,9 +105,10 @@ class TrainConfig:
     # Synthetic IDM drivers added to the meta-train drivers (never to meta-validation, the
     # normalisation or the pooled IDM the head starts from), their parameters drawn from
     # `metafollower.synthetic.IDENTIFICATION_RANGES` (T from `synthetic_time_gap`): a prior for
-    # behaviour the real training drivers do not span, e.g. ACC gaps from human drivers only
-    # (reports/ablation.md, round 9). 0: none.
-    synthetic_drivers: int = 0
+    # behaviour the real training drivers do not span, e.g. ACC gaps from human drivers only.
+    # Two by default: enough to carry the prior where the real drivers are narrow, too few to
+    # crowd out many real ones (reports/ablation.md, rounds 9, 13 and 24). 0: none.
+    synthetic_drivers: int = 2
     synthetic_events: int = 40  # per synthetic driver, 15 s each
     synthetic_time_gap: tuple[float, float] = (0.8, 2.5)  # s: the range their T is drawn from
     # s: each synthetic driver's acceleration lag drawn from this range, as real cars and people
