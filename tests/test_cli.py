@@ -186,6 +186,29 @@ def test_synthetic_drivers_can_respond_through_their_own_lags(tmp_path, syntheti
     assert load_artifact(out).manifest.training["config"]["synthetic_lags"] == [0.2, 1.5]
 
 
+def test_stratified_synthetic_drivers_span_the_time_gap_range(synthetic_csv) -> None:
+    from trainer.training import TrainConfig, synthetic_drivers, synthetic_params
+
+    config = TrainConfig(synthetic_drivers=4, synthetic_events=3)
+    stratified = replace(config, synthetic_stratified=True)
+    plain, strata = synthetic_params(config, seed=2), synthetic_params(stratified, seed=2)
+    lo, hi = config.synthetic_time_gap
+    width = (hi - lo) / 4
+    for i, (p, q) in enumerate(zip(plain, strata, strict=True)):  # one driver per quarter
+        assert lo + i * width <= q.T <= lo + (i + 1) * width, (i, q.T)
+        assert abs(q.T - (lo + i * width + (p.T - lo) / 4)) < 1e-9  # its own draw, scaled in
+        assert (q.s0, q.a, q.b, q.v0) == (p.s0, p.a, p.b, p.v0)
+    assert sorted(p.T for p in plain) != sorted(q.T for q in strata)
+    real = read_events(synthetic_csv)
+    events, moved = (
+        synthetic_drivers(config, real, seed=2),
+        synthetic_drivers(stratified, real, seed=2),
+    )
+    for d in events:  # the same leaders; the follower answers with its new T
+        np.testing.assert_array_equal(events[d][0].leader_speed, moved[d][0].leader_speed)
+        assert not np.array_equal(events[d][0].follower_speed, moved[d][0].follower_speed)
+
+
 def test_lag_option_reaches_the_served_network(tmp_path, synthetic_csv) -> None:
     out = tmp_path / "artifact"
     args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]

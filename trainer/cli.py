@@ -91,6 +91,12 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         metavar=("LO", "HI"),
         help="each synthetic driver responds through its own acceleration lag from LO–HI s (none)",
     )
+    g.add_argument(
+        "--synthetic-stratified",
+        action="store_true",
+        default=None,
+        help="the i-th synthetic driver's T in the i-th of N equal parts of 0.8–2.5 s (drawn)",
+    )
 
 
 def _train_config(args: argparse.Namespace, base):
@@ -124,6 +130,7 @@ def _train_config(args: argparse.Namespace, base):
         "finetune_steps": args.finetune_steps,
         "synthetic_drivers": args.synthetic_drivers,
         "synthetic_lags": tuple(args.synthetic_lags) if args.synthetic_lags else None,
+        "synthetic_stratified": args.synthetic_stratified,
         "lag": args.lag,
         "learned_lag": args.learned_lag,
         "lag_rate_scale": args.lag_rate_scale,

@@ -111,6 +111,10 @@ class TrainConfig:
     synthetic_drivers: int = 2
     synthetic_events: int = 40  # per synthetic driver, 15 s each
     synthetic_time_gap: tuple[float, float] = (0.8, 2.5)  # s: the range their T is drawn from
+    # the i-th driver's T drawn inside the i-th of N equal parts of that range (its own uniform
+    # draw scaled into the part), so that a few drivers always span it; the other parameters
+    # and the leaders are the plain draw's
+    synthetic_stratified: bool = False
     # s: each synthetic driver's acceleration lag drawn from this range, as real cars and people
     # respond with a delay (`generate(lags=…)`); None: they respond at once
     synthetic_lags: tuple[float, float] | None = None
@@ -847,25 +851,33 @@ def train_network(
     return TrainedNetwork(model, config, rates, pretrained, pooled_idm, info)
 
 
+def synthetic_params(config: TrainConfig, *, seed: int) -> list[IDMParams]:
+    """The synthetic drivers' IDM parameters: IDENTIFICATION_RANGES with T from
+    `config.synthetic_time_gap`, each T in its own part of that range if stratified."""
+    from metafollower.synthetic import IDENTIFICATION_RANGES, identification_drivers
+
+    n = config.synthetic_drivers
+    lo, hi = config.synthetic_time_gap
+    ranges = IDENTIFICATION_RANGES | {"T": (float(lo), float(hi))}
+    params = identification_drivers(n, seed=seed + 104_729, ranges=ranges)
+    if not config.synthetic_stratified:
+        return params
+    width = (hi - lo) / n  # driver i's uniform draw u = (T − lo) / (hi − lo) placed in part i
+    return [replace(p, T=lo + (i + (p.T - lo) / (hi - lo)) * width) for i, p in enumerate(params)]
+
+
 def synthetic_drivers(
     config: TrainConfig, real: Sequence[Event], *, seed: int
 ) -> dict[str, list[Event]]:
     """`config.synthetic_drivers` seeded synthetic IDM drivers at the real events' dt and
     length, named synth…@idm so that no real driver id can clash."""
-    from metafollower.synthetic import (
-        IDENTIFICATION_RANGES,
-        draw_lags,
-        generate,
-        identification_drivers,
-    )
+    from metafollower.synthetic import draw_lags, generate
 
     n = config.synthetic_drivers
     if n <= 0:
         return {}
     dt, samples = real[0].dt, max(len(e) for e in real)
-    lo, hi = config.synthetic_time_gap
-    ranges = IDENTIFICATION_RANGES | {"T": (float(lo), float(hi))}
-    params = identification_drivers(n, seed=seed + 104_729, ranges=ranges)
+    params = synthetic_params(config, seed=seed)
     lags = None
     if config.synthetic_lags is not None:  # its own stream: the parameters stay as without lags
         lags = draw_lags(n, config.synthetic_lags, seed=[seed + 104_729, 11])
