@@ -13,13 +13,12 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
 import torch
 
 from metafollower.adapt import apply_delta
 from metafollower.artifact import load_artifact
 from metafollower.events import group_by_driver
-from metafollower.inference import History, Weights, rollout, settle
+from metafollower.inference import Weights, emergency_stop, settle
 from metafollower.model import CarFollower, equilibrium_gap_of
 from metafollower.personalize import Adapter
 from metafollower.synthetic import generate
@@ -44,23 +43,14 @@ def settling_rows(model: CarFollower, params: dict[str, torch.Tensor], name: str
 
 
 def stop_rows(model: CarFollower, params: dict[str, torch.Tensor]) -> list[str]:
-    rows, steps, dt = [], model.config.history, 0.1
+    rows = []
     for speed in STOP_SPEEDS:
         gap = 0.5 * equilibrium_gap_of(model, params, min(speed, 25.0))
-        leader = np.maximum(0.0, speed - 6.0 * dt * np.arange(200))
         for accel in HANDOVER_ACCELS:
-            warmup = History(
-                spacing=[gap] * steps,
-                follower_speed=list(speed - accel * dt * np.arange(steps)[::-1]),
-                leader_speed=[speed] * steps,
+            out = emergency_stop(
+                model, Weights.of(params), speed=speed, start_gap=gap, handover_accel=accel
             )
-            out, start = rollout(
-                model, Weights.of(params), leader_speed=leader.tolist(), dt=dt, warmup=warmup
-            )
-            smallest = float(out.spacing[0, start:].min())
-            rows.append(
-                f"| {speed:.0f} | {accel:+.1f} | {smallest:.2f} | {bool(out.collided.any())} |"
-            )
+            rows.append(f"| {speed:.0f} | {accel:+.1f} | {out.min_gap:.2f} | {out.collided} |")
     return rows
 
 

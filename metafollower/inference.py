@@ -203,3 +203,37 @@ def settle(
         min_gap=float(gaps.min()),
         collided=bool(np.asarray(result.collided).any()),
     )
+
+
+@dataclass(frozen=True)
+class Stopped:
+    """A rollout behind a leader braking to a standstill: how close the follower came."""
+
+    min_gap: float  # m, after the warm-up
+    collided: bool
+
+
+def emergency_stop(
+    model: CarFollower,
+    weights: Weights,
+    *,
+    speed: float,
+    start_gap: float,
+    handover_accel: float,
+    decel: float = 6.0,
+    dt: float = 0.1,
+) -> Stopped:
+    """The leader brakes at `decel` from `speed` to a standstill right after a warm-up at
+    `start_gap` in which the follower accelerated at `handover_accel` (the handover's start)."""
+    steps = model.config.history
+    warmup = History(
+        spacing=[start_gap] * steps,
+        follower_speed=list(speed - handover_accel * dt * np.arange(steps)[::-1]),
+        leader_speed=[speed] * steps,
+    )
+    leader = np.maximum(0.0, speed - decel * dt * np.arange(200))
+    result, start = rollout(model, weights, leader_speed=leader.tolist(), dt=dt, warmup=warmup)
+    return Stopped(
+        min_gap=float(np.asarray(result.spacing[0, start:]).min()),
+        collided=bool(np.asarray(result.collided).any()),
+    )

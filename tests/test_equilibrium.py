@@ -11,7 +11,7 @@ from metafollower.adapt import AdaptConfig, adapt, apply_delta
 from metafollower.artifact import load_artifact
 from metafollower.backend import to_numpy
 from metafollower.events import group_by_driver
-from metafollower.inference import History, Weights, rollout, settle
+from metafollower.inference import Weights, emergency_stop, settle
 from metafollower.model import CarFollower, ModelConfig, equilibrium_gap_of
 from metafollower.personalize import Adapter
 from metafollower.simulate import MAX_ACCEL, MAX_DECEL, Batch
@@ -163,14 +163,9 @@ def test_bundled_artifact_stops_behind_an_emergency_stop_after_any_handover(spee
     artifact = load_artifact(BUNDLED)
     model, params = artifact.model, _weights(artifact.model)
     gap = 0.5 * equilibrium_gap_of(model, params, min(speed, 25.0))
-    L, dt = model.config.history, 0.1
-    leader = np.maximum(0.0, speed - 6.0 * dt * np.arange(200))
     for accel in (1.5, 0.0, -1.0):  # the follower's observed acceleration at the handover
-        warmup = History(
-            spacing=[gap] * L,
-            follower_speed=list(speed - accel * dt * np.arange(L)[::-1]),
-            leader_speed=[speed] * L,
+        out = emergency_stop(
+            model, Weights.of(params), speed=speed, start_gap=gap, handover_accel=accel
         )
-        out, start = rollout(model, Weights.of(params), leader_speed=leader, dt=dt, warmup=warmup)
-        assert not out.collided.any(), (speed, accel)
-        assert float(out.spacing[0, start:].min()) > 1.0, (speed, accel)
+        assert not out.collided, (speed, accel)
+        assert out.min_gap > 1.0, (speed, accel)
