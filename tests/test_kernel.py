@@ -16,6 +16,7 @@ from metafollower.idm import HEAD_BOUNDS, STATIC_PARAM_NAMES
 from metafollower.inference import History, Weights, predict, rollout
 from metafollower.model import LAG_BOUNDS, LEARNED_LAG, CarFollower, ModelConfig
 from metafollower.simulate import Batch
+from trainer.training import TrainConfig, build_model
 
 # float32 on both sides; differences come from operation order only
 SPACING_ATOL_M = 1e-3
@@ -211,6 +212,22 @@ def test_rollout_starts_from_the_given_state(small_model: CarFollower) -> None:
     assert result.spacing[0, start] == np.float32(20.0) and result.spacing.shape[-1] == start + 50
 
 
+def _gradients_match(model: CarFollower, batch: Batch, loss: str, speed_weight: float):
+    """The compiled loss and gradient against autograd's; returns (names, compiled, autograd)."""
+    params = {n: p.detach().clone().requires_grad_() for n, p in model.named_parameters()}
+    ref_loss = support_loss(model, params, batch, loss, speed_weight)
+    ref = torch.autograd.grad(ref_loss, list(params.values()))
+    names = list(params)
+    value, grads = compiled_loss_and_grads(
+        model, params, batch.numpy(), loss, names, speed_weight=speed_weight
+    )
+    assert value == pytest.approx(float(ref_loss.detach()), rel=LOSS_RTOL)
+    for name, got, g in zip(names, grads, ref, strict=True):
+        scale = float(g.abs().max()) + 1e-12
+        np.testing.assert_allclose(got.numpy(), g.numpy(), atol=GRAD_RTOL * scale, err_msg=name)
+    return names, grads, ref
+
+
 @pytest.mark.parametrize(
     ("kind", "loss", "handover", "lag", "head", "speed_weight"),
     [
@@ -241,23 +258,25 @@ def test_compiled_gradient_matches_autograd(
     stop = np.r_[ev.leader_speed[:12], np.zeros(len(ev) - 12)]
     crash = type(ev)(**{**ev.__dict__, "leader_speed": stop, "spacing": np.full(len(ev), 2.0)})
     batch = Batch.from_events([*synthetic_events[:5], crash])
-    params = {n: p.detach().clone().requires_grad_() for n, p in model.named_parameters()}
     with torch.no_grad():
-        assert model.torch_net(params).rollout(batch).collided[-1]  # the collision's rule too
-    ref_loss = support_loss(model, params, batch, loss, speed_weight)
-    ref = torch.autograd.grad(ref_loss, list(params.values()))
-    names = list(params)
-    value, grads = compiled_loss_and_grads(
-        model, params, batch.numpy(), loss, names, speed_weight=speed_weight
-    )
-    assert value == pytest.approx(float(ref_loss.detach()), rel=LOSS_RTOL)
-    for name, got, g in zip(names, grads, ref, strict=True):
-        scale = float(g.abs().max()) + 1e-12
-        np.testing.assert_allclose(got.numpy(), g.numpy(), atol=GRAD_RTOL * scale, err_msg=name)
+        assert model.torch_net(_weights(model)).rollout(batch).collided[-1]  # the collision's rule
+    names, grads, ref = _gradients_match(model, batch, loss, speed_weight)
     if model.config.lag_index >= 0:  # the lag's own entry, held to its own size
         k, i = model.config.lag_index, names.index("b_head")
         assert float(ref[i][k]) != 0.0
         assert float(grads[i][k]) == pytest.approx(float(ref[i][k]), rel=GRAD_RTOL)
+
+
+def test_another_idm_exponent_compiles_as_torch_computes_it(synthetic_events) -> None:
+    """TrainConfig.idm_delta (ablation round 28): the loop and its gradient off δ = 4's path."""
+    torch.manual_seed(4)
+    model = CarFollower(replace(_config("lstm_idm", 1.0, 0.0, "idm+k_dv"), delta=2.0))
+    ref, out = _both(model, Batch.from_events(synthetic_events[:6]))
+    np.testing.assert_allclose(out.spacing, ref.spacing.numpy(), atol=SPACING_ATOL_M)
+    _gradients_match(model, Batch.from_events(synthetic_events[:5]), "spacing_mse", 0.0)
+    config = replace(TrainConfig(), idm_delta=2.0)
+    built = build_model("lstm_idm", synthetic_events, config, init_idm=None, seed=0)
+    assert built.config.delta == 2.0
 
 
 def test_plain_adaptation_takes_the_same_steps_as_autograd(

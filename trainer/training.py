@@ -58,6 +58,9 @@ class TrainConfig:
     # the learned lag's inner rate starts at this × adapt.lr (Meta-SGD then learns it): its
     # gradient is small beside v0's, T's and s0's, so at one common start the steps barely move it
     lag_rate_scale: float = 1.0
+    # IDM's acceleration exponent δ in MetaFollower's head (4: Treiber's); a smaller δ weakens
+    # the free-road pull below v0, the pull that closes in on a far leader
+    idm_delta: float = 4.0
     pretrain_iters: int = 400
     pretrain_batch: int = 128
     pretrain_lr: float = 3e-3
@@ -198,6 +201,7 @@ def build_model(
         static_params=static,
         handover=config.handover if kind == "lstm_idm" else 0.0,
         lag=config.lag if kind == "lstm_idm" else 0.0,
+        delta=config.idm_delta,
     )
     torch.manual_seed(seed)
     return CarFollower(cfg, init_idm=init_idm)
