@@ -184,6 +184,8 @@ def test_synthetic_drivers_can_respond_through_their_own_lags(tmp_path, syntheti
     args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
     assert main([*args, "--synthetic-drivers", "2", "--synthetic-lags", "0.2", "1.5"]) == 0
     assert load_artifact(out).manifest.training["config"]["synthetic_lags"] == [0.2, 1.5]
+    assert main([*args, "--synthetic-drivers", "2", "--synthetic-accel", "2.5", "4"]) == 0
+    assert load_artifact(out).manifest.training["config"]["synthetic_accel"] == [2.5, 4.0]
 
 
 def test_stratified_synthetic_drivers_span_the_time_gap_range(synthetic_csv) -> None:
@@ -207,6 +209,28 @@ def test_stratified_synthetic_drivers_span_the_time_gap_range(synthetic_csv) -> 
     for d in events:  # the same leaders; the follower answers with its new T
         np.testing.assert_array_equal(events[d][0].leader_speed, moved[d][0].leader_speed)
         assert not np.array_equal(events[d][0].follower_speed, moved[d][0].follower_speed)
+
+
+def test_synthetic_accel_range_moves_only_their_a(synthetic_csv) -> None:
+    from metafollower.synthetic import IDENTIFICATION_RANGES, identification_drivers
+    from trainer.training import TrainConfig, synthetic_drivers, synthetic_params
+
+    config = TrainConfig(synthetic_drivers=6, synthetic_events=3)
+    plain = synthetic_params(config, seed=3)  # the default range: the identification draw
+    assert plain == identification_drivers(6, seed=3 + 104_729, ranges=IDENTIFICATION_RANGES)
+    hard = synthetic_params(replace(config, synthetic_accel=(2.5, 4.0)), seed=3)
+    for p, q in zip(plain, hard, strict=True):  # the same stream: a rescaled, the rest equal
+        lo, hi = IDENTIFICATION_RANGES["a"]
+        assert 2.5 <= q.a <= 4.0 and abs((q.a - 2.5) / 1.5 - (p.a - lo) / (hi - lo)) < 1e-9
+        assert (q.T, q.s0, q.b, q.v0) == (p.T, p.s0, p.b, p.v0)
+    real = read_events(synthetic_csv)
+    launches = synthetic_drivers(replace(config, synthetic_accel=(2.5, 4.0)), real, seed=3)
+    gentle = synthetic_drivers(config, real, seed=3)
+    peak = {k: max(float(np.max(np.diff(e.follower_speed))) for e in v) for k, v in gentle.items()}
+    assert sum(max(float(np.max(np.diff(e.follower_speed))) for e in v) > peak[k]
+               for k, v in launches.items()) >= 4  # fmt: skip
+    with pytest.raises(ValueError, match="synthetic_accel"):
+        TrainConfig(synthetic_accel=(2.0, 1.0))
 
 
 def test_lag_option_reaches_the_served_network(tmp_path, synthetic_csv) -> None:

@@ -92,6 +92,13 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         help="each synthetic driver responds through its own acceleration lag from LO–HI s (none)",
     )
     g.add_argument(
+        "--synthetic-accel",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        help="the synthetic drivers' IDM a drawn from LO–HI m/s² (0.8 2.0)",
+    )
+    g.add_argument(
         "--synthetic-stratified",
         action="store_true",
         default=None,
@@ -130,6 +137,7 @@ def _train_config(args: argparse.Namespace, base):
         "finetune_steps": args.finetune_steps,
         "synthetic_drivers": args.synthetic_drivers,
         "synthetic_lags": tuple(args.synthetic_lags) if args.synthetic_lags else None,
+        "synthetic_accel": tuple(args.synthetic_accel) if args.synthetic_accel else None,
         "synthetic_stratified": args.synthetic_stratified,
         "lag": args.lag,
         "learned_lag": args.learned_lag,

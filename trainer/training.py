@@ -114,6 +114,9 @@ class TrainConfig:
     synthetic_drivers: int = 2
     synthetic_events: int = 40  # per synthetic driver, 15 s each
     synthetic_time_gap: tuple[float, float] = (0.8, 2.5)  # s: the range their T is drawn from
+    # m/s²: the range their IDM a is drawn from (IDENTIFICATION_RANGES' by default); a wider one
+    # gives the prior launches harder than the ACC cars' (reports/ablation.md, round 29)
+    synthetic_accel: tuple[float, float] = (0.8, 2.0)
     # the i-th driver's T drawn inside the i-th of N equal parts of that range (its own uniform
     # draw scaled into the part), so that a few drivers always span it; the other parameters
     # and the leaders are the plain draw's
@@ -132,6 +135,9 @@ class TrainConfig:
         lags = self.synthetic_lags
         if lags is not None and not (len(lags) == 2 and 0 <= lags[0] <= lags[1]):
             raise ValueError("synthetic_lags is a range (low, high) of lags ≥ 0 s")
+        a_lo, a_hi = self.synthetic_accel
+        if not 0 < a_lo <= a_hi:
+            raise ValueError("synthetic_accel is a range (low, high) of accelerations > 0 m/s²")
         if self.lag_rate_scale <= 0:
             raise ValueError("lag_rate_scale must be positive")
         if self.lag_rate_scale != 1.0 and not (self.learned_lag and self.adapt.learned_lr):
@@ -857,12 +863,15 @@ def train_network(
 
 def synthetic_params(config: TrainConfig, *, seed: int) -> list[IDMParams]:
     """The synthetic drivers' IDM parameters: IDENTIFICATION_RANGES with T from
-    `config.synthetic_time_gap`, each T in its own part of that range if stratified."""
+    `config.synthetic_time_gap` and a from `config.synthetic_accel`, each T in its own part of
+    that range if stratified."""
     from metafollower.synthetic import IDENTIFICATION_RANGES, identification_drivers
 
     n = config.synthetic_drivers
     lo, hi = config.synthetic_time_gap
-    ranges = IDENTIFICATION_RANGES | {"T": (float(lo), float(hi))}
+    # the keys keep IDENTIFICATION_RANGES' order, so the draw's stream is the same for any range
+    a_lo, a_hi = config.synthetic_accel
+    ranges = IDENTIFICATION_RANGES | {"T": (float(lo), float(hi)), "a": (float(a_lo), float(a_hi))}
     params = identification_drivers(n, seed=seed + 104_729, ranges=ranges)
     if not config.synthetic_stratified:
         return params
