@@ -94,14 +94,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def train_config(sets: list[str]) -> TrainConfig:
+    """The default TrainConfig with `--set field=JSON` overrides."""
+    return replace(TrainConfig(), **{k: json.loads(v) for k, v in (a.split("=", 1) for a in sets)})
+
+
 def main() -> None:
     p = build_parser()
     args = p.parse_args()
     version = code_version()  # the code this run imported, not what the tree holds at its end
     torch.set_num_threads(1)
-    tc = replace(
-        TrainConfig(), **{k: json.loads(v) for k, v in (a.split("=", 1) for a in args.set)}
-    )
+    tc = train_config(args.set)
     over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in args.adapt)}
     tc = replace(tc, adapt=replace(tc.adapt, **over))
     specs = [_variant(spec, tc.adapt) for spec in args.variant]

@@ -1,7 +1,8 @@
 """A shift check's query events one by one: MetaFollower personalised against pooled GHR with
 the handover, the event where MetaFollower loses most, and both means without it.
 
-The shift's recipe for one seed: the default `TrainConfig` trained on every driver of
+The shift's recipe for one seed: the default `TrainConfig` (or `--set field=JSON` overrides, as
+`bench.ablation` takes them) trained on every driver of
 `--train-events`, each driver of `--test-events` personalised as the service does, GHR with the
 handover calibrated on the pooled training events (the evaluation's `ghr_handover` row):
 
@@ -19,12 +20,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from bench.ablation import train_config
 from metafollower.backend import to_numpy
 from metafollower.events import Event, group_by_driver, read_events
 from metafollower.simulate import Batch, rollout, spacing_mse
 from trainer.calibrate import Calibration, DEConfig, calibrate
 from trainer.report import code_version
-from trainer.training import TrainConfig, TrainedNetwork, split_support_query, train_network
+from trainer.training import TrainedNetwork, split_support_query, train_network
 
 MOVING_SPEED = 5.0  # m/s: time gaps are read where the follower moves faster than this
 
@@ -106,10 +108,13 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--test-events", required=True)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="JSON: the summary and every event's row")
+    p.add_argument(
+        "--set", nargs="*", action="extend", default=[], help="TrainConfig field=JSON value"
+    )
     args = p.parse_args(argv)
     version = code_version()  # at the start: the code that runs, not what HEAD is at the end
     torch.set_num_threads(1)
-    config = TrainConfig()
+    config = train_config(args.set)
     train = group_by_driver(read_events(args.train_events))
     test = group_by_driver(read_events(args.test_events))
     trained = train_network("lstm_idm", train, config, seed=args.seed)
@@ -123,7 +128,7 @@ def main(argv: list[str] | None = None) -> None:
         handover=config.handover,
     )
     rows = event_rows(trained, ghr, test, config.history)
-    result = summary(rows) | {"seed": args.seed, **version}
+    result = summary(rows) | {"seed": args.seed, "set": args.set, **version}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result | {"rows": [asdict(r) for r in rows]}, indent=1))
     print(json.dumps(result, indent=1))

@@ -205,3 +205,13 @@ def test_head_scale_scales_the_named_rates_only_and_distance_factor_clips() -> N
     assert distance_factor(1.0, 4.0, 4.0) == 1.0  # nearer than the median: the learned rates
     assert distance_factor(400.0, 4.0, 4.0) == 4.0  # capped
     assert distance_factor(None, 4.0, 4.0) == distance_factor(math.inf, 4.0, 4.0) == 1.0
+
+
+def test_train_config_reads_each_set_as_json() -> None:
+    from bench.ablation import train_config
+    from trainer.training import TrainConfig
+
+    config = train_config(["synthetic_accel=[0.8, 4.0]", "hidden=8", 'checkpoint_average="always"'])
+    assert config.synthetic_accel == [0.8, 4.0] and config.hidden == 8
+    assert config.checkpoint_average == "always"
+    assert train_config([]) == TrainConfig()
