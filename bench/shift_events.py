@@ -37,6 +37,9 @@ class EventRow:
     event_id: str
     time_gap: float  # s, the observed median where the follower moves
     peak_accel: float  # m/s², the follower's largest speed change over 1 s
+    model_peak_accel: float  # m/s², the same of MetaFollower's rollout
+    ghr_peak_accel: float
+    model_a_max: float  # m/s², the largest IDM a MetaFollower's head gives along the event
     spacing_end: float  # m, observed
     model_end: float  # m, MetaFollower's
     ghr_end: float  # m, GHR's
@@ -46,9 +49,13 @@ class EventRow:
 
 def peak_accel(event: Event, seconds: float = 1.0) -> float:
     """The follower's largest speed change over `seconds`, per second."""
-    k = round(seconds / event.dt)
-    v = np.asarray(event.follower_speed, dtype=np.float64)
-    return float(((v[k:] - v[:-k]) / (k * event.dt)).max()) if len(v) > k else float("nan")
+    return _peak(event.follower_speed, event.dt, seconds)
+
+
+def _peak(speed, dt: float, seconds: float = 1.0) -> float:
+    k = round(seconds / dt)
+    v = np.asarray(speed, dtype=np.float64)
+    return float(((v[k:] - v[:-k]) / (k * dt)).max()) if len(v) > k else float("nan")
 
 
 def time_gap(event: Event) -> float:
@@ -61,6 +68,7 @@ def event_rows(
     trained: TrainedNetwork, ghr: Calibration, test: dict[str, list[Event]], history: int
 ) -> list[EventRow]:
     adapter = trained.adapter()
+    a_index = trained.model.config.param_names.index("a")
     rows = []
     for driver in sorted(test):
         support, query = split_support_query(test[driver])
@@ -70,14 +78,20 @@ def event_rows(
         theirs = rollout(ghr.law(), batch, warmup=history)
         ours_mse = np.asarray(spacing_mse(ours, batch.numpy()))
         theirs_mse = spacing_mse(theirs, batch).numpy()
+        ours_v, theirs_v = np.asarray(ours.follower_speed), theirs.follower_speed.numpy()
+        assert ours.params is not None  # an IDM head gives its parameters along the rollout
+        ours_a = np.asarray(ours.params)[..., a_index]
         for i, e in enumerate(query):
-            end = len(e) - 1
+            end, dt = len(e) - 1, e.dt
             rows.append(
                 EventRow(
                     driver=driver,
                     event_id=e.event_id,
                     time_gap=time_gap(e),
                     peak_accel=peak_accel(e),
+                    model_peak_accel=_peak(ours_v[i, : len(e)], dt),
+                    ghr_peak_accel=_peak(theirs_v[i, : len(e)], dt),
+                    model_a_max=float(ours_a[i, history : len(e)].max()),
                     spacing_end=float(e.spacing[end]),
                     model_end=float(np.asarray(ours.spacing)[i, end]),
                     ghr_end=float(theirs.spacing[i, end]),

@@ -30,7 +30,7 @@ def test_time_gap_reads_only_where_the_follower_moves() -> None:
 
 
 def _row(driver: str, model: float, ghr: float) -> EventRow:
-    return EventRow(driver, f"{driver}-{model}", 1.0, 1.0, 10.0, 10.0, 10.0, model, ghr)
+    return EventRow(driver, f"{driver}-{model}", 1.0, *[1.0] * 4, 10.0, 10.0, 10.0, model, ghr)
 
 
 def test_summary_drops_the_event_where_the_model_loses_most() -> None:
@@ -57,3 +57,7 @@ def test_event_rows_cover_every_query_event_of_the_test_drivers(synthetic_events
     queries = [e.event_id for d in sorted(test) for e in split_support_query(test[d])[1]]
     assert [r.event_id for r in rows] == queries
     assert all(np.isfinite(r.model) and r.model >= 0 and np.isfinite(r.ghr) for r in rows)
+    lo, hi = trained.model.config.bounds["a"]  # the head's a, in m/s², inside its bounds
+    assert all(lo <= r.model_a_max <= hi and np.isfinite(r.model_peak_accel) for r in rows)
+    by_id = {(d, e.event_id): e for d in test for e in test[d]}
+    assert all(r.peak_accel == peak_accel(by_id[r.driver, r.event_id]) for r in rows)
