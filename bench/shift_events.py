@@ -37,7 +37,7 @@ class EventRow:
     event_id: str
     time_gap: float  # s, the observed median where the follower moves
     peak_accel: float  # m/s², the follower's largest speed change over 1 s
-    model_peak_accel: float  # m/s², the same of MetaFollower's rollout
+    model_peak_accel: float  # m/s², the same of MetaFollower's rollout after the warm-up
     ghr_peak_accel: float
     model_a_max: float  # m/s², the largest IDM a MetaFollower's head gives along the event
     spacing_end: float  # m, observed
@@ -89,8 +89,8 @@ def event_rows(
                     event_id=e.event_id,
                     time_gap=time_gap(e),
                     peak_accel=peak_accel(e),
-                    model_peak_accel=_peak(ours_v[i, : len(e)], dt),
-                    ghr_peak_accel=_peak(theirs_v[i, : len(e)], dt),
+                    model_peak_accel=_peak(ours_v[i, history : len(e)], dt),
+                    ghr_peak_accel=_peak(theirs_v[i, history : len(e)], dt),
                     model_a_max=float(ours_a[i, history : len(e)].max()),
                     spacing_end=float(e.spacing[end]),
                     model_end=float(np.asarray(ours.spacing)[i, end]),

@@ -61,3 +61,4 @@ def test_event_rows_cover_every_query_event_of_the_test_drivers(synthetic_events
     assert all(lo <= r.model_a_max <= hi and np.isfinite(r.model_peak_accel) for r in rows)
     by_id = {(d, e.event_id): e for d in test for e in test[d]}
     assert all(r.peak_accel == peak_accel(by_id[r.driver, r.event_id]) for r in rows)
+    assert all(r.model_peak_accel <= 5.0 for r in rows)  # simulated, no warm-up's observed noise
