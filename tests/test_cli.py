@@ -229,6 +229,11 @@ def test_synthetic_accel_range_moves_only_their_a(synthetic_csv) -> None:
     peak = {k: max(float(np.max(np.diff(e.follower_speed))) for e in v) for k, v in gentle.items()}
     assert sum(max(float(np.max(np.diff(e.follower_speed))) for e in v) > peak[k]
                for k, v in launches.items()) >= 4  # fmt: skip
+    spread = replace(config, synthetic_drivers=4, synthetic_accel=(0.8, 4.0))
+    strata = synthetic_params(replace(spread, synthetic_accel_stratified=True), seed=3)
+    for i, (p, q) in enumerate(zip(synthetic_params(spread, seed=3), strata, strict=True)):
+        assert 0.8 + 0.8 * i <= q.a <= 0.8 + 0.8 * (i + 1)  # one launcher per quarter
+        assert abs(q.a - (0.8 + 0.8 * i + (p.a - 0.8) / 4)) < 1e-9 and q.T == p.T
     with pytest.raises(ValueError, match="synthetic_accel"):
         TrainConfig(synthetic_accel=(2.0, 1.0))
 

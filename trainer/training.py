@@ -117,6 +117,9 @@ class TrainConfig:
     # m/s²: the range their IDM a is drawn from (IDENTIFICATION_RANGES' by default); a wider one
     # gives the prior launches harder than the ACC cars' (reports/ablation.md, round 29)
     synthetic_accel: tuple[float, float] = (0.8, 2.0)
+    # the same for a: the i-th driver's a in the i-th of N equal parts of `synthetic_accel`, so
+    # that the pair or quartet holds gentle and hard launchers alike
+    synthetic_accel_stratified: bool = False
     # the i-th driver's T drawn inside the i-th of N equal parts of that range (its own uniform
     # draw scaled into the part), so that a few drivers always span it; the other parameters
     # and the leaders are the plain draw's
@@ -863,8 +866,8 @@ def train_network(
 
 def synthetic_params(config: TrainConfig, *, seed: int) -> list[IDMParams]:
     """The synthetic drivers' IDM parameters: IDENTIFICATION_RANGES with T from
-    `config.synthetic_time_gap` and a from `config.synthetic_accel`, each T in its own part of
-    that range if stratified."""
+    `config.synthetic_time_gap` and a from `config.synthetic_accel`, each T (each a) in its own
+    part of that range if stratified."""
     from metafollower.synthetic import IDENTIFICATION_RANGES, identification_drivers
 
     n = config.synthetic_drivers
@@ -873,10 +876,19 @@ def synthetic_params(config: TrainConfig, *, seed: int) -> list[IDMParams]:
     a_lo, a_hi = config.synthetic_accel
     ranges = IDENTIFICATION_RANGES | {"T": (float(lo), float(hi)), "a": (float(a_lo), float(a_hi))}
     params = identification_drivers(n, seed=seed + 104_729, ranges=ranges)
-    if not config.synthetic_stratified:
-        return params
-    width = (hi - lo) / n  # driver i's uniform draw u = (T − lo) / (hi − lo) placed in part i
-    return [replace(p, T=lo + (i + (p.T - lo) / (hi - lo)) * width) for i, p in enumerate(params)]
+    if config.synthetic_stratified:
+        params = [replace(p, T=_in_part(p.T, lo, hi, i, n)) for i, p in enumerate(params)]
+    if config.synthetic_accel_stratified:
+        params = [replace(p, a=_in_part(p.a, a_lo, a_hi, i, n)) for i, p in enumerate(params)]
+    return params
+
+
+def _in_part(x: float, lo: float, hi: float, i: int, n: int) -> float:
+    """A uniform draw x from [lo, hi] placed, as the same fraction, in the i-th of n parts."""
+    if hi == lo:
+        return x
+    width = (hi - lo) / n
+    return lo + (i + (x - lo) / (hi - lo)) * width
 
 
 def synthetic_drivers(
