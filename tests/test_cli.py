@@ -184,8 +184,10 @@ def test_synthetic_drivers_can_respond_through_their_own_lags(tmp_path, syntheti
     args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
     assert main([*args, "--synthetic-drivers", "2", "--synthetic-lags", "0.2", "1.5"]) == 0
     assert load_artifact(out).manifest.training["config"]["synthetic_lags"] == [0.2, 1.5]
-    assert main([*args, "--synthetic-drivers", "2", "--synthetic-accel", "2.5", "4"]) == 0
-    assert load_artifact(out).manifest.training["config"]["synthetic_accel"] == [2.5, 4.0]
+    assert main([*args, "--synthetic-drivers", "2", "--synthetic-accel", "2.5", "4",
+                 "--synthetic-accel-stratified"]) == 0  # fmt: skip
+    trained = load_artifact(out).manifest.training["config"]
+    assert trained["synthetic_accel"] == [2.5, 4.0] and trained["synthetic_accel_stratified"]
 
 
 def test_stratified_synthetic_drivers_span_the_time_gap_range(synthetic_csv) -> None:

@@ -104,6 +104,12 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         default=None,
         help="the i-th synthetic driver's T in the i-th of N equal parts of 0.8–2.5 s (drawn)",
     )
+    g.add_argument(
+        "--synthetic-accel-stratified",
+        action="store_true",
+        default=None,
+        help="the i-th synthetic driver's IDM a in the i-th of N equal parts of its range",
+    )
 
 
 def _train_config(args: argparse.Namespace, base):
@@ -139,6 +145,7 @@ def _train_config(args: argparse.Namespace, base):
         "synthetic_lags": tuple(args.synthetic_lags) if args.synthetic_lags else None,
         "synthetic_accel": tuple(args.synthetic_accel) if args.synthetic_accel else None,
         "synthetic_stratified": args.synthetic_stratified,
+        "synthetic_accel_stratified": args.synthetic_accel_stratified,
         "lag": args.lag,
         "learned_lag": args.learned_lag,
         "lag_rate_scale": args.lag_rate_scale,

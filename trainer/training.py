@@ -114,16 +114,15 @@ class TrainConfig:
     synthetic_drivers: int = 2
     synthetic_events: int = 40  # per synthetic driver, 15 s each
     synthetic_time_gap: tuple[float, float] = (0.8, 2.5)  # s: the range their T is drawn from
-    # m/s²: the range their IDM a is drawn from (IDENTIFICATION_RANGES' by default); a wider one
-    # gives the prior launches harder than the ACC cars' (reports/ablation.md, round 29)
-    synthetic_accel: tuple[float, float] = (0.8, 2.0)
-    # the same for a: the i-th driver's a in the i-th of N equal parts of `synthetic_accel`, so
-    # that the pair or quartet holds gentle and hard launchers alike
-    synthetic_accel_stratified: bool = False
     # the i-th driver's T drawn inside the i-th of N equal parts of that range (its own uniform
     # draw scaled into the part), so that a few drivers always span it; the other parameters
     # and the leaders are the plain draw's
     synthetic_stratified: bool = False
+    # m/s²: the range their IDM a is drawn from (IDENTIFICATION_RANGES' by default); a wider one
+    # gives the prior launches harder than the ACC cars' (reports/ablation.md, round 29)
+    synthetic_accel: tuple[float, float] = (0.8, 2.0)
+    # the same stratification for a: gentle and hard launchers alike (round 29b)
+    synthetic_accel_stratified: bool = False
     # s: each synthetic driver's acceleration lag drawn from this range, as real cars and people
     # respond with a delay (`generate(lags=…)`); None: they respond at once
     synthetic_lags: tuple[float, float] | None = None
