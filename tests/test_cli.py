@@ -307,6 +307,40 @@ def test_subset_keeps_the_matching_drivers_or_the_others(tmp_path, synthetic_csv
     )
 
 
+def test_subset_keeps_the_events_in_a_speed_range(tmp_path, synthetic_csv, capsys) -> None:
+    """--min-speed / --max-speed select events by their mean follower speed; a driver left
+    with fewer events than a support : query split needs is dropped, and said so."""
+    from metafollower.events import read_events
+
+    events = read_events(synthetic_csv)
+    speeds = sorted(float(e.follower_speed.mean()) for e in events)
+    cut = speeds[len(speeds) // 2]
+    slow, fast = tmp_path / "slow.csv", tmp_path / "fast.csv"
+    base = ["subset", "--events", str(synthetic_csv)]
+    assert main([*base, "--max-speed", str(cut), "--out", str(slow)]) == 0
+    assert main([*base, "--min-speed", str(cut), "--match", "syn0[0-2]@", "--out", str(fast)]) == 0
+    kept_slow, kept_fast = read_events(slow), read_events(fast)
+
+    def expected(keep) -> list[tuple[str, str]]:
+        chosen = [e for e in events if keep(e)]
+        counts = {d: sum(e.driver_id == d for e in chosen) for d in {e.driver_id for e in chosen}}
+        return [(e.driver_id, e.event_id) for e in chosen if counts[e.driver_id] >= 3]
+
+    def ids(kept: list) -> list[tuple[str, str]]:
+        return [(e.driver_id, e.event_id) for e in kept]
+
+    assert kept_slow and ids(kept_slow) == expected(lambda e: e.follower_speed.mean() <= cut)
+    fast_ids = expected(lambda e: e.follower_speed.mean() >= cut and e.driver_id < "syn03")
+    assert kept_fast and ids(kept_fast) == fast_ids
+    few = expected(lambda e: e.follower_speed.mean() <= speeds[8])  # 9 events: some drivers < 3
+    assert main([*base, "--max-speed", str(speeds[8]), "--out", str(slow)]) == 0
+    assert ids(read_events(slow)) == few and len(few) < 9
+    assert "driver dropped, fewer than 3 events left" in capsys.readouterr().out
+    nobody = ["--min-speed", str(speeds[-1] + 1.0), "--out", str(slow)]
+    assert main([*base, *nobody]) == 2
+    assert main([*base, "--out", str(slow)]) == 2  # nothing to select by
+
+
 def test_second_order_meta_training_writes_an_artifact_too(tmp_path, synthetic_csv) -> None:
     out = tmp_path / "so"
     args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 import sys
 import time
@@ -230,10 +231,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_train_options(p)
 
-    p = sub.add_parser("subset", help="the drivers of an events file whose id matches a pattern")
+    p = sub.add_parser(
+        "subset", help="the drivers whose id matches a pattern, and/or the events in a speed range"
+    )
     p.add_argument("--events", required=True, help="canonical events file")
-    p.add_argument("--match", required=True, help="regular expression searched in driver ids")
+    p.add_argument("--match", help="regular expression searched in driver ids (default: all)")
     p.add_argument("--exclude", action="store_true", help="keep the drivers that do NOT match")
+    p.add_argument(
+        "--min-speed", type=float, help="keep events whose mean follower speed is ≥ this (m/s)"
+    )
+    p.add_argument(
+        "--max-speed", type=float, help="keep events whose mean follower speed is ≤ this (m/s)"
+    )
     p.add_argument("--out", required=True, help="events file to write")
 
     p = sub.add_parser(
@@ -494,15 +503,28 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 def cmd_subset(args: argparse.Namespace) -> None:
     import re
 
+    if args.match is None and args.min_speed is None and args.max_speed is None:
+        raise EventsError("give --match, --min-speed and/or --max-speed: nothing to select by")
     try:
-        pattern = re.compile(args.match)
+        pattern = re.compile(args.match or "")
     except re.error as e:
         raise EventsError(f"--match {args.match!r}: not a regular expression ({e})") from None
     events = read_events(args.events)
     kept = [e for e in events if bool(pattern.search(e.driver_id)) != args.exclude]
     if not kept:
         raise EventsError(f"{args.events}: no driver left by --match {args.match!r}")
+    low = -math.inf if args.min_speed is None else args.min_speed
+    high = math.inf if args.max_speed is None else args.max_speed
+    kept = [e for e in kept if low <= float(e.follower_speed.mean()) <= high]
+    # a driver with fewer events than a support : query split needs is no test driver
+    drivers = group_by_driver(kept)
+    few = sorted(d for d, evs in drivers.items() if len(evs) < MIN_EVENTS_PER_DRIVER)
+    kept = [e for e in kept if e.driver_id not in few]
+    if not kept:
+        raise EventsError(f"{args.events}: no driver keeps {MIN_EVENTS_PER_DRIVER} events or more")
     write_events(kept, args.out)
+    for d in few:
+        print(f"driver dropped, fewer than {MIN_EVENTS_PER_DRIVER} events left: {d}")
     s = summarize(kept)
     print(f"wrote {args.out}: {s['drivers']} drivers, {s['events']} events")
 
