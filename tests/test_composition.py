@@ -2,13 +2,13 @@ import numpy as np
 import pytest
 
 from metafollower.events import Event
-from trainer.composition import composition, describe, markdown
+from trainer.composition import accel_rank_correlation, composition, describe, markdown
 
 
-def _event(driver: str, event_id: str, speed: float) -> Event:
+def _event(driver: str, event_id: str, speed: float, accel: float = 0.0) -> Event:
     n = 20
     v = np.full(n, speed)
-    return Event(driver, event_id, 0.1, np.full(n, 20.0), v, v.copy(), np.zeros(n))
+    return Event(driver, event_id, 0.1, np.full(n, 20.0), v, v.copy(), np.full(n, accel))
 
 
 def test_support_and_query_shares_and_speeds_per_driver() -> None:
@@ -36,10 +36,29 @@ def test_support_and_query_shares_and_speeds_per_driver() -> None:
     b_support, b_query = table["B@human"]
     assert b_support.events == 1 and b_query.shares["handling"] == 1.0
     text = markdown(events, source="x.csv", command="python -m trainer composition")
-    assert "| A@ACC-S | 2 | 100 / 0 / 0 | 8.0 (8.0–8.0) | 4 | 25 / 50 / 25 |" in text
+    assert "| A@ACC-S | 2 | 100 / 0 / 0 | 8.0 (8.0–8.0) | 0.00 / 0.00 | 4 | 25 / 50 / 25 |" in text
     assert "differs by more than 50 points between support and query: 1 of 2" in text
+    assert "Code:" not in text
+    coded = markdown(events, source="x.csv", command="composition", code="Code: commit `abc`.")
+    assert "\nCode: commit `abc`.\n" in coded
 
 
 def test_describe_refuses_an_empty_side() -> None:
     with pytest.raises(ValueError):
         describe([])
+
+
+def test_strongest_accelerations_per_side_and_their_rank_correlation() -> None:
+    """Three drivers whose query accelerates in the reverse order of their support: ρ = −1."""
+    events = []
+    for driver, support, query in (("A", 1.0, 3.0), ("B", 2.0, 2.0), ("C", 3.0, 1.0)):
+        events += [_event(driver, f"e{i}", 10.0, support if i == 0 else query) for i in range(3)]
+    events[0].follower_accel[5] = 1.5  # one sample above the rest: the maximum, not the p99
+    table = composition(events)
+    support, query = table["A"]
+    assert support.accel_max == 1.5 and 1.0 < support.accel_p99 < 1.5 and query.accel_max == 3.0
+    assert accel_rank_correlation(table) == pytest.approx((-1.0, -1.0))
+    assert all(np.isnan(accel_rank_correlation({"A": table["A"]})))
+    assert "-1.00 for the 99th percentiles, -1.00 for the maxima" in markdown(
+        events, source="x.csv", command="composition"
+    )

@@ -566,10 +566,11 @@ def cmd_identify(args: argparse.Namespace) -> None:
 
 def cmd_composition(args: argparse.Namespace) -> None:
     from trainer.composition import markdown
+    from trainer.report import code_line, code_version
 
     events = read_events(args.events)
     command = "python -m trainer " + shlex.join(sys.argv[1:])
-    text = markdown(events, source=args.events, command=command)
+    text = markdown(events, source=args.events, command=command, code=code_line(code_version()))
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)

@@ -61,7 +61,7 @@ def code_version(root: Path | None = None) -> dict[str, Any]:
     return {"commit": commit, "dirty": bool(status) if status is not None else None}
 
 
-def _code_line(report: dict[str, Any]) -> str:
+def code_line(report: dict[str, Any]) -> str:
     code = report.get("code") or report  # older reports nest commit and dirty under "code"
     if not code.get("commit"):
         return "Code: not a git checkout (commit unknown)."
@@ -340,7 +340,7 @@ def markdown(report: dict[str, Any]) -> str:
         "",
         _summary(report),
         "",
-        _code_line(report),
+        code_line(report),
         "",
         "Closed-loop simulation over each query event after a 1 s observed warm-up; spacing MSE "
         "in m², mean over query events and seeds (± std over folds × seeds), and the median over "
