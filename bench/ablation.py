@@ -69,6 +69,10 @@ def build_parser() -> argparse.ArgumentParser:
         'head_scale={"T":2} multiplies the learned rate of those head parameters; '
         "distance_scale=X multiplies each driver's rates by its start RMSE on the support over "
         "the training drivers' median, clipped to [1, X]; "
+        'standstill="s0" starts each driver from its own standstill gap as s0 (the median '
+        "spacing of the support's samples with both cars below 0.3 m/s, where IDM's gap is s0 "
+        'alone; drivers without 2 s of them keep the start), standstill="s0T" also moves T so '
+        "that the desired gap at the support's median moving speed stays the start's; "
         'lag_search="speed" or "spacing" then sets the learned lag to the '
         "grid value whose support rollout fits that best; oracle=true adapts on the query events "
         "themselves, all of them, none held out, and scores the delta unguarded: the most that "
@@ -212,6 +216,17 @@ def main() -> None:
                 params = _extrapolated(varied, support, options[name].extrapolate)
                 rows[f"personalised[{name}]"].append(score(params))
                 continue
+            how = options[name].standstill
+            if how:
+                moved = standstill_start(model, start, support, varied.config, how)
+                if moved is not None:
+                    own.setdefault(evs[0].driver_id, {})[f"s0[{name}]"] = static_params(
+                        model, moved
+                    )["s0"]
+                    rows[f"personalised[{name}]"].append(
+                        score(_served(replace(varied, start=moved), support, serve, start))
+                    )
+                    continue
             cap = options[name].distance_scale
             if cap > 1.0:
                 factor = distance_factor(start_loss(varied, support), reference, cap)
@@ -273,6 +288,7 @@ class Variant(NamedTuple):
     extrapolate: tuple[float, ...]  # factors on the delta, the held-out quarter choosing one
     head_scale: dict[str, float]  # factor on the learned inner rate of named head parameters
     distance_scale: float  # > 1: each driver's rates × clip(√(its start loss / reference), 1, X)
+    standstill: str | None  # "s0" / "s0T": start from the support's standstill gap (see help)
 
 
 ORACLE_EVENTS = 10_000  # an oracle variant's inner loop reads every query window
@@ -290,6 +306,9 @@ def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
     extrapolate = tuple(float(x) for x in over.pop("extrapolate", ()))
     head_scale = {str(k): float(v) for k, v in over.pop("head_scale", {}).items()}
     distance_scale = float(over.pop("distance_scale", 1.0))
+    standstill = over.pop("standstill", None)
+    if standstill not in (None, "s0", "s0T"):
+        raise ValueError(f'variant {name}: standstill is "s0" or "s0T"')
     search = over.pop("lag_search", None)
     oracle, chunks = bool(over.pop("oracle", False)), over.pop("rolling", None)
     cross, matched = over.pop("crossfit", None), over.pop("matched", None)
@@ -319,9 +338,11 @@ def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
         raise ValueError(f"variant {name}: head_scale scales learned rates")
     if distance_scale < 1.0 or (distance_scale > 1.0 and (mode is not None or choose)):
         raise ValueError(f"variant {name}: distance_scale is a cap ≥ 1, on the support alone")
+    if standstill and (mode is not None or choose or extrapolate or distance_scale > 1.0):
+        raise ValueError(f"variant {name}: standstill adapts on the support, alone")
     return name, Variant(
         config, learned, lag_rate, search, mode, serve, rate_scale, choose, extrapolate,
-        head_scale, distance_scale,
+        head_scale, distance_scale, standstill,
     )  # fmt: skip
 
 
@@ -399,15 +420,60 @@ def _extrapolated(
     return candidates[best] if errors[best] < limit else adapter.start
 
 
-def _served(adapter: Adapter, events: list[Event], serve: Serve) -> dict[str, torch.Tensor]:
-    """What a driver with these events (oldest first) is served under `serve`."""
-    outcome = adapter.personalize(events)
+def _served(
+    adapter: Adapter,
+    events: list[Event],
+    serve: Serve,
+    population: dict[str, torch.Tensor] | None = None,
+) -> dict[str, torch.Tensor]:
+    """What a driver with these events (oldest first) is served under `serve`; `population`
+    is what the guard compares with and falls back to, when the adapter starts elsewhere."""
+    outcome = adapter.personalize(events, current=population)
     if serve == "unguarded":
         return apply_delta(adapter.start, outcome.delta)
     if serve == "refit" and outcome.activated:
         every = replace(adapter, config=replace(adapter.config, validation_share=0.0))
         return apply_delta(adapter.start, every.personalize(events).delta)
     return outcome.params
+
+
+STANDSTILL_SPEED = 0.3  # m/s: both cars below it count as standing (`metafollower.profile`)
+STANDSTILL_SAMPLES = 20  # 2 s at 10 Hz: fewer, and the start's s0 stays
+
+
+def standstill_start(
+    model: CarFollower,
+    start: dict[str, torch.Tensor],
+    support: list[Event],
+    config: AdaptConfig,
+    how: str,
+) -> dict[str, torch.Tensor] | None:
+    """The start with s0 set to the median spacing of the standing samples of the events the
+    inner loop reads (the guard's held-out ones excluded); with how="s0T" T moves too, so that
+    s0 + v T at their median moving speed v is the start's. None: too few standing samples."""
+    events, _ = split_for_guard(support, config.validation_share)
+    s = np.concatenate([e.spacing for e in events])
+    v = np.concatenate([e.follower_speed for e in events])
+    still = (v < STANDSTILL_SPEED) & (
+        np.concatenate([e.leader_speed for e in events]) < STANDSTILL_SPEED
+    )
+    if still.sum() < STANDSTILL_SAMPLES:
+        return None
+    names = list(model.config.bounds)
+    lo, hi = (np.array(b) for b in zip(*model.config.bounds.values(), strict=True))
+    values = lo + (hi - lo) / (1.0 + np.exp(-start["b_head"].double().numpy()))
+    old = static_params(model, start)
+    values[names.index("s0")] = float(np.median(s[still]))
+    if how == "s0T" and (v > 0.5).any():
+        speed = float(np.median(v[v > 0.5]))
+        values[names.index("T")] = old["T"] + (old["s0"] - values[names.index("s0")]) / speed
+    margin = 0.01 * (hi - lo)  # off the sigmoid's flat tails
+    values = np.clip(values, lo + margin, hi - margin)
+    b_head = start["b_head"].clone()
+    for n in ("s0", "T") if how == "s0T" else ("s0",):
+        i = names.index(n)
+        b_head[i] = unsquash(torch.tensor(values[i : i + 1]), {n: model.config.bounds[n]})[0]
+    return dict(start, b_head=b_head.to(start["b_head"].dtype))
 
 
 def conditions(event: Event, history: int) -> np.ndarray:

@@ -215,3 +215,38 @@ def test_train_config_reads_each_set_as_json() -> None:
     assert config.synthetic_accel == [0.8, 4.0] and config.hidden == 8
     assert config.checkpoint_average == "always"
     assert train_config([]) == TrainConfig()
+
+
+def test_standstill_start_sets_s0_to_the_standing_gap_and_keeps_the_moving_gap() -> None:
+    import numpy as np
+
+    from bench.ablation import standstill_start
+    from metafollower.events import Event
+    from metafollower.model import CarFollower, ModelConfig, static_params
+    from metafollower.personalize import start_of
+
+    model = CarFollower(ModelConfig(hidden=8))
+    start = start_of(model)
+    config = AdaptConfig(validation_share=0.25)
+    n = 40
+
+    def event(i: int, speed: float, gap: float) -> Event:
+        v = np.full(n, speed)
+        return Event("d", f"e{i}", 0.1, np.full(n, gap), v, v.copy(), np.zeros(n))
+
+    # three events read by the inner loop (two standing at 1.5 m, one moving at 10 m/s), the
+    # newest held out by the guard: its 9 m standing gap must not count
+    support = [event(0, 0.0, 1.5), event(1, 10.0, 20.0), event(2, 0.0, 1.5), event(3, 0.0, 9.0)]
+    before = static_params(model, start)
+    s0_only = static_params(model, standstill_start(model, start, support, config, "s0"))
+    assert s0_only["s0"] == pytest.approx(1.5, abs=1e-4)
+    assert s0_only["T"] == pytest.approx(before["T"], abs=1e-4)
+    both = static_params(model, standstill_start(model, start, support, config, "s0T"))
+    desired = before["s0"] + 10.0 * before["T"]  # the start's desired gap at 10 m/s, kept
+    assert both["s0"] + 10.0 * both["T"] == pytest.approx(desired, abs=1e-3)
+    moving = [event(i, 10.0, 20.0) for i in range(4)]
+    assert standstill_start(model, start, moving, config, "s0") is None  # nobody stood
+    with pytest.raises(ValueError, match="standstill"):
+        _variant('x:standstill="s1"', AdaptConfig())
+    with pytest.raises(ValueError, match="alone"):
+        _variant('x:standstill="s0",distance_scale=2', AdaptConfig())
