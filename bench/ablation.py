@@ -72,7 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
         'standstill="s0" starts each driver from its own standstill gap as s0 (the median '
         "spacing of the support's samples with both cars below 0.3 m/s, where IDM's gap is s0 "
         'alone; drivers without 2 s of them keep the start), standstill="s0T" also moves T so '
-        "that the desired gap at the support's median moving speed stays the start's; "
+        "that the desired gap at the support's median moving speed stays the start's, "
+        '"s0T_out" does so only where the start\'s s0 lies outside the 10th–90th percentile '
+        "of those standing gaps; "
         'lag_search="speed" or "spacing" then sets the learned lag to the '
         "grid value whose support rollout fits that best; oracle=true adapts on the query events "
         "themselves, all of them, none held out, and scores the delta unguarded: the most that "
@@ -307,8 +309,8 @@ def _variant(spec: str, base: AdaptConfig) -> tuple[str, Variant]:
     head_scale = {str(k): float(v) for k, v in over.pop("head_scale", {}).items()}
     distance_scale = float(over.pop("distance_scale", 1.0))
     standstill = over.pop("standstill", None)
-    if standstill not in (None, "s0", "s0T"):
-        raise ValueError(f'variant {name}: standstill is "s0" or "s0T"')
+    if standstill not in (None, *STANDSTILL_MODES):
+        raise ValueError(f"variant {name}: standstill is one of {', '.join(STANDSTILL_MODES)}")
     search = over.pop("lag_search", None)
     oracle, chunks = bool(over.pop("oracle", False)), over.pop("rolling", None)
     cross, matched = over.pop("crossfit", None), over.pop("matched", None)
@@ -437,6 +439,9 @@ def _served(
     return outcome.params
 
 
+# "s0": s0 from the standing samples; "s0T": T moved too; "s0T_out": as "s0T", only for a
+# driver whose standing gaps contradict the start (its s0 outside their 10th–90th percentile)
+STANDSTILL_MODES = ("s0", "s0T", "s0T_out")
 STANDSTILL_SPEED = 0.3  # m/s: both cars below it count as standing (`metafollower.profile`)
 STANDSTILL_SAMPLES = 20  # 2 s at 10 Hz: fewer, and the start's s0 stays
 
@@ -463,14 +468,17 @@ def standstill_start(
     lo, hi = (np.array(b) for b in zip(*model.config.bounds.values(), strict=True))
     values = lo + (hi - lo) / (1.0 + np.exp(-start["b_head"].double().numpy()))
     old = static_params(model, start)
-    values[names.index("s0")] = float(np.median(s[still]))
-    if how == "s0T" and (v > 0.5).any():
+    p10, gap, p90 = np.percentile(s[still], [10, 50, 90])
+    if how == "s0T_out" and p10 <= old["s0"] <= p90:
+        return None  # the start agrees with how this driver stands
+    values[names.index("s0")] = float(gap)
+    if how != "s0" and (v > 0.5).any():
         speed = float(np.median(v[v > 0.5]))
         values[names.index("T")] = old["T"] + (old["s0"] - values[names.index("s0")]) / speed
     margin = 0.01 * (hi - lo)  # off the sigmoid's flat tails
     values = np.clip(values, lo + margin, hi - margin)
     b_head = start["b_head"].clone()
-    for n in ("s0", "T") if how == "s0T" else ("s0",):
+    for n in ("s0", "T") if how != "s0" else ("s0",):
         i = names.index(n)
         b_head[i] = unsquash(torch.tensor(values[i : i + 1]), {n: model.config.bounds[n]})[0]
     return dict(start, b_head=b_head.to(start["b_head"].dtype))

@@ -244,6 +244,11 @@ def test_standstill_start_sets_s0_to_the_standing_gap_and_keeps_the_moving_gap()
     both = static_params(model, standstill_start(model, start, support, config, "s0T"))
     desired = before["s0"] + 10.0 * before["T"]  # the start's desired gap at 10 m/s, kept
     assert both["s0"] + 10.0 * both["T"] == pytest.approx(desired, abs=1e-3)
+    # the start's s0 inside the standing gaps' 10th–90th percentile: "s0T_out" leaves it
+    agreeing = [event(0, 0.0, 1.0), event(1, 0.0, 2 * before["s0"]), event(2, 10.0, 20.0)]
+    assert standstill_start(model, start, [*agreeing, support[-1]], config, "s0T_out") is None
+    outside = static_params(model, standstill_start(model, start, support, config, "s0T_out"))
+    assert outside == pytest.approx(both)
     moving = [event(i, 10.0, 20.0) for i in range(4)]
     assert standstill_start(model, start, moving, config, "s0") is None  # nobody stood
     with pytest.raises(ValueError, match="standstill"):
