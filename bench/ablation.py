@@ -22,7 +22,7 @@ import torch
 from metafollower.adapt import AdaptConfig, apply_delta
 from metafollower.backend import to_numpy
 from metafollower.events import Event, group_by_driver, read_events
-from metafollower.idm import unsquash
+from metafollower.idm import squash, unsquash
 from metafollower.model import LEARNED_LAG, CarFollower, static_params
 from metafollower.personalize import (
     Adapter,
@@ -31,6 +31,7 @@ from metafollower.personalize import (
     split_for_guard,
     windows_batch,
 )
+from metafollower.profile import MIN_SAMPLES, STANDSTILL_SPEED
 from metafollower.simulate import Batch, spacing_mse, speed_mse
 from trainer.evaluate import EvalConfig, Split, steps_at_bounds, vehicle_folds, vehicle_of
 from trainer.report import code_version
@@ -442,8 +443,6 @@ def _served(
 # "s0": s0 from the standing samples; "s0T": T moved too; "s0T_out": as "s0T", only for a
 # driver whose standing gaps contradict the start (its s0 outside their 10th–90th percentile)
 STANDSTILL_MODES = ("s0", "s0T", "s0T_out")
-STANDSTILL_SPEED = 0.3  # m/s: both cars below it count as standing (`metafollower.profile`)
-STANDSTILL_SAMPLES = 20  # 2 s at 10 Hz: fewer, and the start's s0 stays
 
 
 def standstill_start(
@@ -462,11 +461,11 @@ def standstill_start(
     still = (v < STANDSTILL_SPEED) & (
         np.concatenate([e.leader_speed for e in events]) < STANDSTILL_SPEED
     )
-    if still.sum() < STANDSTILL_SAMPLES:
+    if still.sum() < MIN_SAMPLES:  # 2 s at 10 Hz: fewer, and the start's s0 stays
         return None
     names = list(model.config.bounds)
     lo, hi = (np.array(b) for b in zip(*model.config.bounds.values(), strict=True))
-    values = lo + (hi - lo) / (1.0 + np.exp(-start["b_head"].double().numpy()))
+    values = squash(start["b_head"].double(), model.config.bounds).numpy()
     old = static_params(model, start)
     p10, gap, p90 = np.percentile(s[still], [10, 50, 90])
     if how == "s0T_out" and p10 <= old["s0"] <= p90:

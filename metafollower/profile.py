@@ -44,6 +44,7 @@ SPEED_BIN = 2.5  # m/s either side of a settle speed
 STEADY_DV = 0.5  # m/s
 STEADY_ACCEL = 0.3  # m/s²
 MIN_SAMPLES = 20
+STANDSTILL_SPEED = 0.3  # m/s: both cars below it count as standing
 
 
 # A follower that does not move off behind the departing leader within the manoeuvre: the
@@ -378,7 +379,7 @@ def observed_profile(events: Sequence[Event]) -> dict[str, Any] | None:
                 else None,
             }
         )
-    still = (v < 0.3) & (vl < 0.3)
+    still = (v < STANDSTILL_SPEED) & (vl < STANDSTILL_SPEED)
     braking = al < -1.0
     return {
         "events": len(events),
