@@ -41,7 +41,7 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--scope",
         choices=list(get_args(AdaptScope)),
-        help="tensors the inner loop adapts (bias)",
+        help="tensors the inner loop adapts (biases)",
     )
     g.add_argument(
         "--guard-tolerance",

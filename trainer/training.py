@@ -86,11 +86,12 @@ class TrainConfig:
     # steady, so the LSTM can keep the transient response soft (see `settling_batch`).
     settle_weight: float = 0.3
     first_order: bool = True  # on the compiled loop; False: second order on torch
-    # the inner loop of MetaFollower (LSTM-IDM): the driver's own head parameters, learned
+    # the inner loop of MetaFollower (LSTM-IDM): the driver's own head parameters and the
+    # LSTM's gate biases (a constant driver context in every gate; ablation round 30), learned
     # rates, K = 10; the guard refuses only a delta that raises the held-out error by > 50 %
     adapt: AdaptConfig = field(
         default_factory=lambda: AdaptConfig(
-            scope="bias",
+            scope="biases",
             lr=1e-2,
             grad_clip=30.0,
             learned_lr=True,
