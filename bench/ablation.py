@@ -21,7 +21,7 @@ import torch
 
 from metafollower.adapt import AdaptConfig, apply_delta
 from metafollower.backend import to_numpy
-from metafollower.events import Event, group_by_driver, read_events
+from metafollower.events import STANDSTILL_SPEED, Event, group_by_driver, read_events
 from metafollower.idm import squash, unsquash
 from metafollower.model import LEARNED_LAG, CarFollower, static_params
 from metafollower.personalize import (
@@ -31,7 +31,7 @@ from metafollower.personalize import (
     split_for_guard,
     windows_batch,
 )
-from metafollower.profile import MIN_SAMPLES, STANDSTILL_SPEED
+from metafollower.profile import MIN_SAMPLES
 from metafollower.simulate import Batch, spacing_mse, speed_mse
 from trainer.evaluate import EvalConfig, Split, steps_at_bounds, vehicle_folds, vehicle_of
 from trainer.report import code_version

@@ -17,10 +17,14 @@ from torch.func import functional_call
 
 from metafollower import kernel
 from metafollower.backend import to_numpy
+from metafollower.events import STANDSTILL_SPEED
+from metafollower.idm import bounds_tensors, squash, unsquash
 from metafollower.model import CarFollower
 from metafollower.simulate import MAX_ACCEL, MAX_DECEL, Batch, spacing_mse, speed_mse
 
 Params = dict[str, torch.Tensor]
+MIN_STANDING = 20  # standing samples (2 s at 10 Hz) a standstill start needs
+MOVING_SPEED = 0.5  # m/s: the samples whose median speed T is moved for
 HEAD = ("w_head", "b_head")  # the layer that outputs the IDM parameters
 # What the inner loop moves: every weight, the head, or the head's bias alone: the driver's
 # own IDM parameters (v0, T, s0 exactly; a, b, k_dv as offsets of what the LSTM varies);
@@ -51,6 +55,10 @@ class AdaptConfig:
     # the guard refuses a delta only if its held-out error exceeds (1 + guard_tolerance) × the
     # error of what is served: 0 refuses any increase; larger values catch divergence only
     guard_tolerance: float = 0.0
+    # before the steps, a driver whose support stands ≥ 2 s starts from its own standstill gap
+    # as s0 (where IDM's gap is s0 alone), T moved so that s0 + vT at its median moving speed
+    # stays the start's: read off the data, where the steps would have to find it
+    standstill_start: bool = False
 
     def __post_init__(self) -> None:
         if not self.speed_weight >= 0:  # NaN too
@@ -89,6 +97,42 @@ def per_driver(params: Params, drivers: int) -> Params:
     return {n: p.unsqueeze(0).expand(drivers, *p.shape) for n, p in params.items()}
 
 
+def standstill_start(model: CarFollower, params: Params, support: Batch) -> Params:
+    """The start with each standing driver's s0 read off its support (`AdaptConfig.
+    standstill_start`); per driver for params [D, ...] and a support [D, E, T]. Drivers with
+    fewer than MIN_STANDING standing samples, and models without s0 and T, keep theirs."""
+    bounds = model.config.bounds
+    if not {"s0", "T"} <= set(model.config.static_params):
+        return params
+    s, v = torch.as_tensor(support.spacing), torch.as_tensor(support.follower_speed)
+    lead, real = torch.as_tensor(support.leader_speed), torch.as_tensor(support.mask) > 0
+
+    def flat(x: torch.Tensor) -> torch.Tensor:  # [*, E, T] → [*, E·T]
+        return x.flatten(-2).double()
+
+    still = flat(real & (v < STANDSTILL_SPEED) & (lead < STANDSTILL_SPEED)) > 0
+    moving = flat(real & (v > MOVING_SPEED)) > 0
+    nan = torch.tensor(math.nan, dtype=torch.float64)
+    standing = still.sum(-1) >= MIN_STANDING  # [*]
+    gap = torch.where(still, flat(s), nan).nanmedian(-1).values.nan_to_num()  # [*] m
+    speed = torch.where(moving, flat(v), nan).nanmedian(-1).values  # [*] m/s
+    raw = params["b_head"]  # [*, P]
+    values = squash(raw.double(), bounds)
+    lo, hi = bounds_tensors(bounds, torch.float64)
+    margin = 0.01 * (hi - lo)  # off the sigmoid's flat tails, where the steps still move it
+    i_s0, i_T = list(bounds).index("s0"), list(bounds).index("T")
+    s0, T = values[..., i_s0], values[..., i_T]
+    # no NaN on either side of a `where`: its backward would spread it to the kept values
+    gap = torch.where(standing, gap, s0)
+    shift = torch.where(speed.isnan(), 0.0, (s0 - gap) / speed.nan_to_num(1.0))
+    moved = raw.clone()
+    for name, i, value in (("s0", i_s0, gap), ("T", i_T, T + shift)):
+        value = value.clamp(float(lo[i] + margin[i]), float(hi[i] - margin[i]))
+        new = unsquash(value.unsqueeze(-1), {name: bounds[name]})[..., 0].to(raw.dtype)
+        moved[..., i] = torch.where(standing, new, raw[..., i])
+    return {**params, "b_head": moved}
+
+
 def adapt(
     model: CarFollower,
     params: Params,
@@ -117,6 +161,9 @@ def adapt(
     batched = params[names[0]].dim() > dict(model.named_parameters())[names[0]].dim()
     create_graph = differentiable and not first_order
     fast = dict(params)
+    if config.standstill_start and "b_head" in names:
+        with torch.set_grad_enabled(differentiable and torch.is_grad_enabled()):
+            fast = standstill_start(model, fast, support)
     if not differentiable:
         fast = {n: p.detach().requires_grad_(n in names) for n, p in fast.items()}
     losses: list[float] = []

@@ -31,7 +31,7 @@ from metafollower.model import CarFollower, ModelConfig
 
 INNER_LR_PREFIX = "inner_lr."  # Meta-SGD rates share the weights file
 FORMAT = "metafollower-artifact"
-FORMAT_VERSION = 6
+FORMAT_VERSION = 7
 WEIGHTS_FILE = "weights.safetensors"
 MANIFEST_FILE = "manifest.json"
 UPGRADE_COMMAND = "python -m trainer upgrade-artifact"
@@ -40,6 +40,7 @@ V2_GUARD_TOLERANCE = 0.0  # the guard of code reading formats 1 and 2: refuse an
 V3_HANDOVER = 0.0  # code reading formats 1 to 3 started every closed loop at the law's own
 V4_LAG = 0.0  # code reading formats 1 to 4 applied the law's acceleration at once
 V5_SPEED_WEIGHT = 0.0  # code reading formats 1 to 5 adapted on the spacing loss alone
+V6_STANDSTILL_START = False  # code reading formats 1 to 6 started every driver at the start's s0
 
 
 class ArtifactError(RuntimeError):
@@ -376,4 +377,14 @@ def _from_v5(raw: dict[str, Any], source: Path) -> dict[str, Any]:
     return {**raw, "format_version": 6, "adaptation": adaptation}
 
 
-_UPGRADES = {1: _from_v1, 2: _from_v2, 3: _from_v3, 4: _from_v4, 5: _from_v5}  # N → N + 1
+def _from_v6(raw: dict[str, Any], source: Path) -> dict[str, Any]:
+    """Format 6 → 7: the adaptation gains the standstill start; off is the inner loop code
+    reading format 6 ran (every driver from the start's own s0 and T)."""
+    adaptation = raw.get("adaptation")
+    if not isinstance(adaptation, dict):
+        raise ArtifactError(f"{source}: format 6 manifest without key 'adaptation'")
+    adaptation = {**adaptation, "standstill_start": V6_STANDSTILL_START}
+    return {**raw, "format_version": 7, "adaptation": adaptation}
+
+
+_UPGRADES = {1: _from_v1, 2: _from_v2, 3: _from_v3, 4: _from_v4, 5: _from_v5, 6: _from_v6}

@@ -24,6 +24,7 @@ COLUMNS = (
 )
 REQUIRED_COLUMNS = COLUMNS[:-1]
 MAX_SPEED = 70.0  # m/s; anything faster is a unit or sensor error
+STANDSTILL_SPEED = 0.3  # m/s: both cars below it count as standing
 DT_TOLERANCE = 1e-3  # relative deviation of a time step from the event's dt
 # Savitzky–Golay derivative: 1.1 s window at 10 Hz, quadratic fit.
 SAVGOL_WINDOW_S = 1.1

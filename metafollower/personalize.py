@@ -139,12 +139,10 @@ class Adapter:
         net = copy.deepcopy(self.model)  # adapt() swaps weights inside the module: a private copy
         fast, losses = adapt(net, self.start, support, config, inner_lrs=self.rates)
         after = _loss(net, fast, support)
-        # both the support's spacing MSE: the inner loss's first value is that, unless it
-        # carries a speed term
-        if not losses:
-            before = after
-        else:
-            before = losses[0] if config.speed_weight == 0 else _loss(net, self.start, support)
+        # both the support's spacing MSE of the start: the inner loss's first value is that,
+        # unless it carries a speed term or starts from the driver's standstill gap
+        plain_first = losses and config.speed_weight == 0 and not config.standstill_start
+        before = losses[0] if plain_first else _loss(net, self.start, support)
         baseline = current if current is not None else self.start
         served = "its previous delta" if current is not None else "the population model"
         val_before = val_after = None

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from metafollower import inference
-from metafollower.events import Event
+from metafollower.events import STANDSTILL_SPEED, Event
 from metafollower.model import CarFollower
 
 SETTLE_SPEEDS = (5.0, 10.0, 20.0, 30.0)  # m/s, constant leaders
@@ -44,7 +44,6 @@ SPEED_BIN = 2.5  # m/s either side of a settle speed
 STEADY_DV = 0.5  # m/s
 STEADY_ACCEL = 0.3  # m/s²
 MIN_SAMPLES = 20
-STANDSTILL_SPEED = 0.3  # m/s: both cars below it count as standing
 
 
 # A follower that does not move off behind the departing leader within the manoeuvre: the

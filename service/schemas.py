@@ -338,6 +338,10 @@ class RetrainIn(_Body):
         le=1000.0,
         description="the inner loss adds this × the speed MSE (m²/s²) to the spacing MSE (0)",
     )
+    standstill_start: bool | None = Field(
+        default=None,
+        description="start each standing driver from its support's standstill gap as s0",
+    )
 
 
 class ActivationOut(BaseModel):

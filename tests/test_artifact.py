@@ -115,8 +115,15 @@ def test_unknown_format_version_is_refused(tmp_path, small_model: CarFollower) -
     assert "upgrade" not in str(e.value)
 
 
+def _as_v6(raw: dict) -> dict:
+    """A format-6 manifest with the content of a current one (how code before 7 wrote it)."""
+    adaptation = {k: v for k, v in raw.pop("adaptation").items() if k != "standstill_start"}
+    return {**raw, "format_version": 6, "adaptation": adaptation}
+
+
 def _as_v5(raw: dict) -> dict:
     """A format-5 manifest with the content of a current one (how code before 6 wrote it)."""
+    raw = _as_v6(raw)
     adaptation = {k: v for k, v in raw.pop("adaptation").items() if k != "speed_weight"}
     return {**raw, "format_version": 5, "adaptation": adaptation}
 
@@ -168,7 +175,7 @@ def test_an_old_format_is_refused_saying_how_to_upgrade_it(tmp_path, small_model
     assert old == 1 and upgraded == saved  # the same manifest, event window 150 included
     assert (tmp_path / "art" / "weights.safetensors").read_bytes() == weights
     assert load_artifact(tmp_path / "art").manifest == saved
-    assert upgrade_artifact(tmp_path / "art") == (6, saved)  # idempotent
+    assert upgrade_artifact(tmp_path / "art") == (7, saved)  # idempotent
 
 
 @pytest.mark.parametrize(
@@ -178,6 +185,7 @@ def test_an_old_format_is_refused_saying_how_to_upgrade_it(tmp_path, small_model
         (3, _as_v3, lambda m: m.model.handover),  # format 3's closed loop: the law's from the start
         (4, _as_v4, lambda m: m.model.lag),  # format 4's: the law's acceleration applied at once
         (5, _as_v5, lambda m: m.adaptation.speed_weight),  # format 5's: the spacing loss alone
+        (6, _as_v6, lambda m: m.adaptation.standstill_start),  # format 6's: the start's s0
     ],
 )
 def test_an_old_format_upgrades_to_what_it_was_served_with(
@@ -198,9 +206,9 @@ def test_upgrade_cli_rewrites_an_old_artifact(tmp_path, small_model, capsys) -> 
     _save(tmp_path, small_model)
     _rewrite(tmp_path, lambda raw: raw.update(_as_v1(dict(raw))))
     assert main(["upgrade-artifact", str(tmp_path / "art")]) == 0
-    assert "format version 1 -> 6" in capsys.readouterr().out
+    assert "format version 1 -> 7" in capsys.readouterr().out
     assert load_artifact(tmp_path / "art").config.event_window == 150
-    _rewrite(tmp_path, lambda raw: raw.update(format_version=7))
+    _rewrite(tmp_path, lambda raw: raw.update(format_version=8))
     assert main(["upgrade-artifact", str(tmp_path / "art")]) == 2
 
 

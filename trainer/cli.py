@@ -54,6 +54,11 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         help="the inner loss adds this × the speed MSE (m²/s²) to the spacing MSE (0)",
     )
     g.add_argument(
+        "--standstill-start",
+        action=argparse.BooleanOptionalAction,
+        help="start each standing driver from its support's standstill gap as s0 (off)",
+    )
+    g.add_argument(
         "--learned-lr",
         action=argparse.BooleanOptionalAction,
         help="Meta-SGD per-weight inner rates (on)",
@@ -128,6 +133,7 @@ def _train_config(args: argparse.Namespace, base):
             "learned_lr": args.learned_lr,
             "guard_tolerance": args.guard_tolerance,
             "speed_weight": args.speed_weight,
+            "standstill_start": args.standstill_start,
         }.items()
         if v is not None
     }

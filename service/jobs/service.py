@@ -23,7 +23,15 @@ from service.state import AppState
 
 # What a retraining job may set beyond events, output and seed (RetrainIn's fields), by the
 # trainer's option names.
-TRAIN_OPTIONS = ("quick", "meta_iters", "pretrain_iters", "lag", "learned_lag", "speed_weight")
+TRAIN_OPTIONS = (
+    "quick",
+    "meta_iters",
+    "pretrain_iters",
+    "lag",
+    "learned_lag",
+    "speed_weight",
+    "standstill_start",
+)
 
 
 class Retrained(BaseModel):
