@@ -291,23 +291,34 @@ def test_the_inner_loss_speed_weight_reaches_the_artifact(tmp_path, synthetic_cs
 def test_the_standstill_start_reaches_the_artifact_and_the_service_s_adapter(
     tmp_path, synthetic_csv
 ) -> None:
+    """Meta-train drivers that never stand switch it on (`standstill_auto`), drivers that
+    stand leave it off, either flag decides; the service's adapter then reads s0 off a
+    standing driver's events."""
     from metafollower.adapt import apply_delta
+    from metafollower.events import write_events
     from metafollower.model import static_params
     from metafollower.personalize import Adapter
 
     out = tmp_path / "artifact"
-    args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
-    assert main([*args, "--standstill-start"]) == 0
+    args = ["train", "--out", str(out), "--quick", *TINY]
+    assert main([*args, "--events", str(synthetic_csv)]) == 0  # these drivers never stand
     art = load_artifact(out)
     assert art.adapt_config.standstill_start  # what the service's inner loop will read
-    events = read_events(synthetic_csv)[:8]
+    assert art.manifest.training["standing_drivers_share"] == 0.0
+    events = read_events(synthetic_csv)
     for e in events:  # each event stands 3 s, 2.2 m behind its leader, before it moves
         e.spacing[:30], e.follower_speed[:30], e.leader_speed[:30] = 2.2, 0.0, 0.0
-    outcome = Adapter.of(art).personalize(events, steps=0)
+    outcome = Adapter.of(art).personalize(events[:8], steps=0)
     personal = static_params(art.model, apply_delta(Adapter.of(art).start, outcome.delta))
     assert abs(personal["s0"] - 2.2) < 1e-3
-    assert main([*args, "--no-standstill-start"]) == 0
+    assert main([*args, "--events", str(synthetic_csv), "--no-standstill-start"]) == 0
     assert not load_artifact(out).adapt_config.standstill_start
+    standing = tmp_path / "standing.csv"
+    write_events(events, standing)
+    assert main([*args, "--events", str(standing)]) == 0  # every driver stands: left off
+    assert not load_artifact(out).adapt_config.standstill_start
+    assert main([*args, "--events", str(standing), "--standstill-start"]) == 0
+    assert load_artifact(out).adapt_config.standstill_start
 
 
 def test_subset_keeps_the_matching_drivers_or_the_others(tmp_path, synthetic_csv) -> None:

@@ -412,7 +412,7 @@ def test_retrain_job_trains_registers_and_can_activate(db_url, artifact_dir, tmp
             "meta_iters": 1,
             "learned_lag": True,  # the trainer's options pass through; a lagged model adapts
             "speed_weight": 25.0,  # (with a speed term in its inner loss)
-            "standstill_start": True,
+            "standstill_start": False,  # (these drivers never stand: on, were it left to them)
             "activate": True,
         }
         assert c.post("/v1/admin/retrain", headers=A, json=body).status_code == 403
@@ -439,7 +439,7 @@ def test_retrain_job_trains_registers_and_can_activate(db_url, artifact_dir, tmp
         assert len(models) == 2 and models[1]["manifest"]["data"]["drivers"] == 5
         assert "lag" in models[1]["manifest"]["model"]["bounds"]
         assert models[1]["manifest"]["adaptation"]["speed_weight"] == 25.0
-        assert models[1]["manifest"]["adaptation"]["standstill_start"] is True
+        assert models[1]["manifest"]["adaptation"]["standstill_start"] is False
 
 
 def test_an_activation_elsewhere_reaches_this_instance(db_url, artifact_dir, tmp_path) -> None:

@@ -56,7 +56,8 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--standstill-start",
         action=argparse.BooleanOptionalAction,
-        help="start each standing driver from its support's standstill gap as s0 (off)",
+        help="start each standing driver from its support's standstill gap as s0 (default: on "
+        "when fewer than 10 %% of the meta-train drivers stand 2 s)",
     )
     g.add_argument(
         "--learned-lr",
@@ -156,6 +157,8 @@ def _train_config(args: argparse.Namespace, base):
         "lag": args.lag,
         "learned_lag": args.learned_lag,
         "lag_rate_scale": args.lag_rate_scale,
+        # either flag decides; neither leaves it to the training data (`standstill_auto`)
+        "standstill_auto": False if args.standstill_start is not None else None,
     }
     config = replace(base, adapt=adapt, **{k: v for k, v in over.items() if v is not None})
     assert isinstance(adapt, AdaptConfig)

@@ -15,6 +15,7 @@ import torch
 from tqdm.auto import tqdm
 
 from metafollower.adapt import (
+    MIN_STANDING,
     AdaptConfig,
     InnerRates,
     Params,
@@ -25,7 +26,7 @@ from metafollower.adapt import (
 )
 from metafollower.artifact import DataSummary, Manifest, save_artifact
 from metafollower.backend import to_numpy
-from metafollower.events import Event, group_by_driver
+from metafollower.events import STANDSTILL_SPEED, Event, group_by_driver
 from metafollower.idm import HEAD_BOUNDS, STATIC_PARAM_NAMES, IDMParams
 from metafollower.model import (
     LAG_BOUNDS,
@@ -127,6 +128,11 @@ class TrainConfig:
     # s: each synthetic driver's acceleration lag drawn from this range, as real cars and people
     # respond with a delay (`generate(lags=…)`); None: they respond at once
     synthetic_lags: tuple[float, float] | None = None
+    # The standstill start (`AdaptConfig.standstill_start`) switched on for a run whose real
+    # meta-train drivers mostly never stand: its start cannot have learned s0 apart from T,
+    # so a driver's standing gap is the only measure of it (ablation round 31). An explicit
+    # `adapt.standstill_start` wins; False here leaves the configured value as it is.
+    standstill_auto: bool = True
     finetune_steps: int = 20  # baselines: Adam steps on the support events
     finetune_lr: float = 1e-3
     scratch_iters: int = 150  # "LSTM, no pre-train": Adam steps from a random init
@@ -722,6 +728,8 @@ class TrainedNetwork:
             "meta_train_drivers": info["meta_train_drivers"],
             "meta_validation_drivers": info["meta_validation_drivers"],
             "synthetic_drivers": info["synthetic_drivers"],
+            # what `standstill_auto` decided from (the manifest's adaptation says what it did)
+            "standing_drivers_share": info.get("standing_drivers_share"),
             "meta_validation": info["meta_validation"],
             "meta_validation_average": info["meta_validation_average"],
             "meta_best_iteration": info["meta_best_iteration"],
@@ -781,6 +789,9 @@ def train_network(
         names, share=config.meta_validation_share, seed=seed
     )
     events = [e for d in train_ids for e in drivers[d]]  # the real ones
+    standing = standing_share({d: drivers[d] for d in train_ids})
+    if kind == "lstm_idm" and config.standstill_auto and standing < STANDSTILL_AUTO_SHARE:
+        config = replace(config, adapt=replace(config.adapt, standstill_start=True))
     synthetic = synthetic_drivers(config, events, seed=seed)
     train = {d: drivers[d] for d in train_ids} | synthetic
     pool = Batch.from_events(events)
@@ -788,6 +799,8 @@ def train_network(
         "meta_train_drivers": train_ids,
         "meta_validation_drivers": val_ids,
         "synthetic_drivers": sorted(synthetic),
+        "standing_drivers_share": standing,
+        "standstill_start": config.adapt.standstill_start,
     }
     pooled_idm = None
     init = None
@@ -862,6 +875,27 @@ def train_network(
     info["meta_query_loss"] = history["query_loss"]
     info["seconds"] = time.perf_counter() - started
     return TrainedNetwork(model, config, rates, pretrained, pooled_idm, info)
+
+
+# below this share of standing meta-train drivers `standstill_auto` switches the start on;
+# the ZalaZone files have either none (only events ≥ 8 m/s or ≥ 15 m/s) or 78–100 %
+STANDSTILL_AUTO_SHARE = 0.1
+
+
+def standing_share(drivers: dict[str, list[Event]]) -> float:
+    """The share of drivers with ≥ MIN_STANDING standing samples (both cars below
+    STANDSTILL_SPEED) over all their events: those the start can learn s0 from."""
+    if not drivers:
+        return 0.0
+
+    def stands(events: list[Event]) -> bool:
+        still = sum(
+            int(((e.follower_speed < STANDSTILL_SPEED) & (e.leader_speed < STANDSTILL_SPEED)).sum())
+            for e in events
+        )
+        return still >= MIN_STANDING
+
+    return sum(stands(evs) for evs in drivers.values()) / len(drivers)
 
 
 def synthetic_params(config: TrainConfig, *, seed: int) -> list[IDMParams]:
