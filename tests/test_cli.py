@@ -289,7 +289,7 @@ def test_the_inner_loss_speed_weight_reaches_the_artifact(tmp_path, synthetic_cs
 
 
 def test_the_standstill_start_reaches_the_artifact_and_the_service_s_adapter(
-    tmp_path, synthetic_csv
+    tmp_path, synthetic_csv, capsys
 ) -> None:
     """Meta-train drivers that never stand switch it on (`standstill_auto`), drivers that
     stand leave it off, either flag decides; the service's adapter then reads s0 off a
@@ -302,6 +302,8 @@ def test_the_standstill_start_reaches_the_artifact_and_the_service_s_adapter(
     out = tmp_path / "artifact"
     args = ["train", "--out", str(out), "--quick", *TINY]
     assert main([*args, "--events", str(synthetic_csv)]) == 0  # these drivers never stand
+    printed = capsys.readouterr().out
+    assert "standstill start: on (0% of the meta-train drivers stand 2 s)" in printed
     art = load_artifact(out)
     assert art.adapt_config.standstill_start  # what the service's inner loop will read
     assert art.manifest.training["standing_drivers_share"] == 0.0

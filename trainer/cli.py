@@ -379,6 +379,10 @@ def cmd_train(args: argparse.Namespace) -> None:
     print(f"pooled IDM: {trained.pooled_idm}; pre-trained: {info['pretrain_final_loss']:.2f} m²")
     curve = ", ".join(f"{it}: {v:.2f}" for it, v in info["meta_validation"])
     print(f"meta-validation (outer step: m²): {curve}; kept step {info['meta_best_iteration']}")
+    if "standing_drivers_share" in info:
+        on = "on" if info["standstill_start"] else "off"
+        stand = f"{info['standing_drivers_share']:.0%} of the meta-train drivers stand 2 s"
+        print(f"standstill start: {on} ({stand})")
     final = dict(info["meta_validation"]).get(info["meta_best_iteration"])
     training = trained.training_record(
         seed=args.seed,
