@@ -59,6 +59,10 @@ class AdaptConfig:
     # as s0 (where IDM's gap is s0 alone), T moved so that s0 + vT at its median moving speed
     # stays the start's: read off the data, where the steps would have to find it
     standstill_start: bool = False
+    # for a driver who stands, adapt both from the standstill start and without it, and serve
+    # whichever has the lower held-out error (then guarded as usual); meta-training's inner loop
+    # takes `standstill_start` as it is, like the guard it is a step of personalisation
+    standstill_choice: bool = False
 
     def __post_init__(self) -> None:
         if not self.speed_weight >= 0:  # NaN too
@@ -131,6 +135,12 @@ def standstill_start(model: CarFollower, params: Params, support: Batch) -> Para
         new = unsquash(value.unsqueeze(-1), {name: bounds[name]})[..., 0].to(raw.dtype)
         moved[..., i] = torch.where(standing, new, raw[..., i])
     return {**params, "b_head": moved}
+
+
+def stands(model: CarFollower, support: Batch) -> bool:
+    """Whether the standstill start would move this (one) driver's start."""
+    start = {"b_head": torch.zeros(len(model.config.bounds), dtype=torch.float64)}
+    return not torch.equal(standstill_start(model, start, support)["b_head"], start["b_head"])
 
 
 def adapt(

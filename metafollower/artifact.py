@@ -378,12 +378,16 @@ def _from_v5(raw: dict[str, Any], source: Path) -> dict[str, Any]:
 
 
 def _from_v6(raw: dict[str, Any], source: Path) -> dict[str, Any]:
-    """Format 6 → 7: the adaptation gains the standstill start; off is the inner loop code
-    reading format 6 ran (every driver from the start's own s0 and T)."""
+    """Format 6 → 7: the adaptation gains the standstill start and its choice; off is the
+    inner loop code reading format 6 ran (every driver from the start's own s0 and T)."""
     adaptation = raw.get("adaptation")
     if not isinstance(adaptation, dict):
         raise ArtifactError(f"{source}: format 6 manifest without key 'adaptation'")
-    adaptation = {**adaptation, "standstill_start": V6_STANDSTILL_START}
+    adaptation = {
+        **adaptation,
+        "standstill_start": V6_STANDSTILL_START,
+        "standstill_choice": V6_STANDSTILL_START,
+    }
     return {**raw, "format_version": 7, "adaptation": adaptation}
 
 

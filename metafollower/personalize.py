@@ -16,7 +16,7 @@ from dataclasses import dataclass, replace
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from metafollower.adapt import AdaptConfig, Params, adapt, delta
+from metafollower.adapt import AdaptConfig, Params, adapt, delta, stands
 from metafollower.artifact import Artifact
 from metafollower.backend import to_numpy
 from metafollower.events import Event, split_windows
@@ -138,6 +138,11 @@ class Adapter:
         validation = windows_batch(validation_events, cfg, cap=config.max_events)
         net = copy.deepcopy(self.model)  # adapt() swaps weights inside the module: a private copy
         fast, losses = adapt(net, self.start, support, config, inner_lrs=self.rates)
+        if config.standstill_choice and validation is not None and stands(net, support):
+            flipped = replace(config, standstill_start=not config.standstill_start)
+            other, other_losses = adapt(net, self.start, support, flipped, inner_lrs=self.rates)
+            if _loss(net, other, validation) < _loss(net, fast, validation):
+                fast, losses, config = other, other_losses, flipped
         after = _loss(net, fast, support)
         # both the support's spacing MSE of the start: the inner loss's first value is that,
         # unless it carries a speed term or starts from the driver's standstill gap
@@ -160,6 +165,8 @@ class Adapter:
                 else f"kept {served}: validation spacing MSE {val_after:.3g} m² "
                 f"is not below {bound}"
             )
+            if config.standstill_start:
+                reason += "; adapted from the driver's standstill gap"
         else:  # no evidence: the adaptation events cannot judge the weights fitted to them
             activated = False
             reason = (

@@ -117,7 +117,8 @@ def test_unknown_format_version_is_refused(tmp_path, small_model: CarFollower) -
 
 def _as_v6(raw: dict) -> dict:
     """A format-6 manifest with the content of a current one (how code before 7 wrote it)."""
-    adaptation = {k: v for k, v in raw.pop("adaptation").items() if k != "standstill_start"}
+    new_keys = ("standstill_start", "standstill_choice")
+    adaptation = {k: v for k, v in raw.pop("adaptation").items() if k not in new_keys}
     return {**raw, "format_version": 6, "adaptation": adaptation}
 
 

@@ -60,6 +60,12 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         "when fewer than 10 %% of the meta-train drivers stand 2 s)",
     )
     g.add_argument(
+        "--standstill-choice",
+        action=argparse.BooleanOptionalAction,
+        help="a standing driver adapted with and without the standstill start, the held-out "
+        "events choosing (off)",
+    )
+    g.add_argument(
         "--learned-lr",
         action=argparse.BooleanOptionalAction,
         help="Meta-SGD per-weight inner rates (on)",
@@ -135,6 +141,7 @@ def _train_config(args: argparse.Namespace, base):
             "guard_tolerance": args.guard_tolerance,
             "speed_weight": args.speed_weight,
             "standstill_start": args.standstill_start,
+            "standstill_choice": args.standstill_choice,
         }.items()
         if v is not None
     }
