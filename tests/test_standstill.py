@@ -100,3 +100,34 @@ def test_personalisation_starts_there_and_reports_the_start_s_loss(
         off.personalize(events).support_loss_before, rel=1e-6
     )
     assert outcome.support_loss_after != pytest.approx(outcome.support_loss_before, rel=1e-3)
+
+
+def test_the_choice_serves_the_start_the_held_out_events_prefer(small_model: CarFollower) -> None:
+    """With `standstill_choice` a standing driver is adapted both ways; the adaptation kept is
+    the one with the lower held-out error, and a driver who never stands is adapted once."""
+    from dataclasses import replace
+
+    from metafollower.personalize import _loss, split_for_guard, windows_batch
+
+    events = [_event(i, stand_gap=2.0) for i in range(8)]
+    start = _with_start(small_model, s0=8.0, T=1.0)
+    base = AdaptConfig(steps=2, lr=1e-3, scope="bias", guard_tolerance=10.0)
+    held_out = windows_batch(
+        split_for_guard(events, base.validation_share)[1], small_model.config, cap=64
+    )
+    errors = {}
+    for on in (False, True):
+        outcome = Adapter(small_model, start, replace(base, standstill_start=on)).personalize(
+            events
+        )
+        errors[on] = _loss(small_model, apply_delta(start, outcome.delta), held_out)
+    chosen = Adapter(small_model, start, replace(base, standstill_choice=True)).personalize(events)
+    error = _loss(small_model, apply_delta(start, chosen.delta), held_out)
+    assert errors[True] != pytest.approx(errors[False], rel=1e-3)  # the two starts differ there
+    assert error == pytest.approx(min(errors.values()), rel=1e-6)
+    assert ("standstill gap" in chosen.reason) == (errors[True] < errors[False])
+    never = [_event(i, stand_gap=None) for i in range(8)]
+    plain = Adapter(small_model, start, base).personalize(never)
+    assert Adapter(small_model, start, replace(base, standstill_choice=True)).personalize(
+        never
+    ).support_loss_after == pytest.approx(plain.support_loss_after, rel=1e-9)

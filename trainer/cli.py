@@ -63,7 +63,7 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         "--standstill-choice",
         action=argparse.BooleanOptionalAction,
         help="a standing driver adapted with and without the standstill start, the held-out "
-        "events choosing (off)",
+        "events choosing (on)",
     )
     g.add_argument(
         "--learned-lr",

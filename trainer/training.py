@@ -99,6 +99,9 @@ class TrainConfig:
             steps=10,
             max_events=24,
             guard_tolerance=0.5,
+            # a standing driver adapted with and without the standstill start, the held-out
+            # events choosing (round 31: level on the five checks, −15 % ACC → slow humans)
+            standstill_choice=True,
         )
     )
     # the plain LSTM's (its head is one acceleration: nothing driver-like to move but weights)
