@@ -680,14 +680,20 @@ def _disagreements(doc: dict[str, Any], styles: list[Personal], pop: ModelProfil
         "are small, the ring asks the model about situations it has rarely seen."
     )
     ring_gap = cov["ring_mean_gap_m"]
+    ring_runs = doc["ring"]
+    mixed = ring_runs.get("c. personalised, mixed", {}).get("mean_speed_mps", 0.0)
+    bridged = (
+        "while the bridged model itself does (run c)"
+        if mixed > 0.05
+        else "and in run c the bridged model does not move off either"
+    )
     for p in styles:
         if p.fit.params["minGap"] >= ring_gap:
             out.append(
                 f"- {p.driver}: the fitted minGap {p.fit.params['minGap']:.2f} m is at least the "
                 f"ring's mean gap {ring_gap:.2f} m, so SUMO's IDM with that vType cannot start "
-                "from rest on the ring (run d), while the bridged model itself does (run c)."
+                f"from rest on the ring (run d), {bridged}."
             )
-    ring_runs = doc["ring"]
     if "c. personalised, mixed" in ring_runs and "d. their fitted vTypes in SUMO" in ring_runs:
         c, d = ring_runs["c. personalised, mixed"], ring_runs["d. their fitted vTypes in SUMO"]
         out.append(
