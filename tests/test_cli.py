@@ -310,8 +310,11 @@ def test_the_standstill_start_reaches_the_artifact_and_the_service_s_adapter(
     events = read_events(synthetic_csv)
     for e in events:  # each event stands 3 s, 2.2 m behind its leader, before it moves
         e.spacing[:30], e.follower_speed[:30], e.leader_speed[:30] = 2.2, 0.0, 0.0
-    outcome = Adapter.of(art).personalize(events[:8], steps=0)
-    personal = static_params(art.model, apply_delta(Adapter.of(art).start, outcome.delta))
+    assert art.adapt_config.standstill_choice  # the recipe's: the held-out events choose
+    adapter = Adapter.of(art)
+    forced = replace(adapter, config=replace(adapter.config, standstill_choice=False))
+    outcome = forced.personalize(events[:8], steps=0)
+    personal = static_params(art.model, apply_delta(adapter.start, outcome.delta))
     assert abs(personal["s0"] - 2.2) < 1e-3
     assert main([*args, "--events", str(synthetic_csv), "--no-standstill-start"]) == 0
     assert not load_artifact(out).adapt_config.standstill_start
