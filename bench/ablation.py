@@ -21,7 +21,7 @@ import torch
 
 from metafollower.adapt import AdaptConfig, apply_delta
 from metafollower.backend import to_numpy
-from metafollower.events import STANDSTILL_SPEED, Event, group_by_driver, read_events
+from metafollower.events import Event, group_by_driver, read_events, standing
 from metafollower.idm import squash, unsquash
 from metafollower.model import LEARNED_LAG, CarFollower, static_params
 from metafollower.personalize import (
@@ -458,9 +458,7 @@ def standstill_start(
     events, _ = split_for_guard(support, config.validation_share)
     s = np.concatenate([e.spacing for e in events])
     v = np.concatenate([e.follower_speed for e in events])
-    still = (v < STANDSTILL_SPEED) & (
-        np.concatenate([e.leader_speed for e in events]) < STANDSTILL_SPEED
-    )
+    still = standing(v, np.concatenate([e.leader_speed for e in events]))
     if still.sum() < MIN_SAMPLES:  # 2 s at 10 Hz: fewer, and the start's s0 stays
         return None
     names = list(model.config.bounds)

@@ -16,8 +16,8 @@ import torch
 from torch.func import functional_call
 
 from metafollower import kernel
-from metafollower.backend import to_numpy
-from metafollower.events import STANDSTILL_SPEED
+from metafollower.backend import Array, to_numpy
+from metafollower.events import standing
 from metafollower.idm import bounds_tensors, squash, unsquash
 from metafollower.model import CarFollower
 from metafollower.simulate import MAX_ACCEL, MAX_DECEL, Batch, spacing_mse, speed_mse
@@ -101,6 +101,22 @@ def per_driver(params: Params, drivers: int) -> Params:
     return {n: p.unsqueeze(0).expand(drivers, *p.shape) for n, p in params.items()}
 
 
+def _flat(x: Array) -> torch.Tensor:  # [*, E, T] → [*, E·T]
+    return torch.as_tensor(x).flatten(-2)
+
+
+def _still(support: Batch) -> torch.Tensor:
+    """[*, E·T]: the support's real samples where both cars stand."""
+    real = _flat(support.mask) > 0
+    return real & standing(_flat(support.follower_speed), _flat(support.leader_speed))
+
+
+def stands(model: CarFollower, support: Batch) -> bool:
+    """Whether the standstill start moves this (one) driver's start."""
+    movable = {"s0", "T"} <= set(model.config.static_params)
+    return movable and int(_still(support).sum()) >= MIN_STANDING
+
+
 def standstill_start(model: CarFollower, params: Params, support: Batch) -> Params:
     """The start with each standing driver's s0 read off its support (`AdaptConfig.
     standstill_start`); per driver for params [D, ...] and a support [D, E, T]. Drivers with
@@ -108,18 +124,13 @@ def standstill_start(model: CarFollower, params: Params, support: Batch) -> Para
     bounds = model.config.bounds
     if not {"s0", "T"} <= set(model.config.static_params):
         return params
-    s, v = torch.as_tensor(support.spacing), torch.as_tensor(support.follower_speed)
-    lead, real = torch.as_tensor(support.leader_speed), torch.as_tensor(support.mask) > 0
-
-    def flat(x: torch.Tensor) -> torch.Tensor:  # [*, E, T] → [*, E·T]
-        return x.flatten(-2).double()
-
-    still = flat(real & (v < STANDSTILL_SPEED) & (lead < STANDSTILL_SPEED)) > 0
-    moving = flat(real & (v > MOVING_SPEED)) > 0
+    s, v = _flat(support.spacing).double(), _flat(support.follower_speed).double()
+    still = _still(support)
+    moving = (_flat(support.mask) > 0) & (v > MOVING_SPEED)
     nan = torch.tensor(math.nan, dtype=torch.float64)
-    standing = still.sum(-1) >= MIN_STANDING  # [*]
-    gap = torch.where(still, flat(s), nan).nanmedian(-1).values.nan_to_num()  # [*] m
-    speed = torch.where(moving, flat(v), nan).nanmedian(-1).values  # [*] m/s
+    enough = still.sum(-1) >= MIN_STANDING  # [*]
+    gap = torch.where(still, s, nan).nanmedian(-1).values.nan_to_num()  # [*] m
+    speed = torch.where(moving, v, nan).nanmedian(-1).values  # [*] m/s
     raw = params["b_head"]  # [*, P]
     values = squash(raw.double(), bounds)
     lo, hi = bounds_tensors(bounds, torch.float64)
@@ -127,20 +138,14 @@ def standstill_start(model: CarFollower, params: Params, support: Batch) -> Para
     i_s0, i_T = list(bounds).index("s0"), list(bounds).index("T")
     s0, T = values[..., i_s0], values[..., i_T]
     # no NaN on either side of a `where`: its backward would spread it to the kept values
-    gap = torch.where(standing, gap, s0)
+    gap = torch.where(enough, gap, s0)
     shift = torch.where(speed.isnan(), 0.0, (s0 - gap) / speed.nan_to_num(1.0))
     moved = raw.clone()
     for name, i, value in (("s0", i_s0, gap), ("T", i_T, T + shift)):
         value = value.clamp(float(lo[i] + margin[i]), float(hi[i] - margin[i]))
         new = unsquash(value.unsqueeze(-1), {name: bounds[name]})[..., 0].to(raw.dtype)
-        moved[..., i] = torch.where(standing, new, raw[..., i])
+        moved[..., i] = torch.where(enough, new, raw[..., i])
     return {**params, "b_head": moved}
-
-
-def stands(model: CarFollower, support: Batch) -> bool:
-    """Whether the standstill start would move this (one) driver's start."""
-    start = {"b_head": torch.zeros(len(model.config.bounds), dtype=torch.float64)}
-    return not torch.equal(standstill_start(model, start, support)["b_head"], start["b_head"])
 
 
 def adapt(

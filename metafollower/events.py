@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from fractions import Fraction
 from functools import lru_cache
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -56,6 +57,11 @@ class Event:
     def relative_speed(self) -> np.ndarray:
         """Δv = follower − leader speed (the paper's sign: positive when closing in)."""
         return self.follower_speed - self.leader_speed
+
+
+def standing(follower_speed: Any, leader_speed: Any) -> Any:
+    """Samples where both cars stand (NumPy arrays or torch tensors alike)."""
+    return (follower_speed < STANDSTILL_SPEED) & (leader_speed < STANDSTILL_SPEED)
 
 
 def smoothed_accel(speed: np.ndarray, dt: float) -> np.ndarray:

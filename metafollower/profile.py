@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from metafollower import inference
-from metafollower.events import STANDSTILL_SPEED, Event
+from metafollower.events import Event, standing
 from metafollower.model import CarFollower
 
 SETTLE_SPEEDS = (5.0, 10.0, 20.0, 30.0)  # m/s, constant leaders
@@ -378,7 +378,7 @@ def observed_profile(events: Sequence[Event]) -> dict[str, Any] | None:
                 else None,
             }
         )
-    still = (v < STANDSTILL_SPEED) & (vl < STANDSTILL_SPEED)
+    still = standing(v, vl)
     braking = al < -1.0
     return {
         "events": len(events),

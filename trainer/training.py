@@ -26,7 +26,7 @@ from metafollower.adapt import (
 )
 from metafollower.artifact import DataSummary, Manifest, save_artifact
 from metafollower.backend import to_numpy
-from metafollower.events import STANDSTILL_SPEED, Event, group_by_driver
+from metafollower.events import Event, group_by_driver, standing
 from metafollower.idm import HEAD_BOUNDS, STATIC_PARAM_NAMES, IDMParams
 from metafollower.model import (
     LAG_BOUNDS,
@@ -886,16 +886,13 @@ STANDSTILL_AUTO_SHARE = 0.1
 
 
 def standing_share(drivers: dict[str, list[Event]]) -> float:
-    """The share of drivers with ≥ MIN_STANDING standing samples (both cars below
-    STANDSTILL_SPEED) over all their events: those the start can learn s0 from."""
+    """The share of drivers with ≥ MIN_STANDING standing samples over all their events:
+    those the start can learn s0 from."""
     if not drivers:
         return 0.0
 
     def stands(events: list[Event]) -> bool:
-        still = sum(
-            int(((e.follower_speed < STANDSTILL_SPEED) & (e.leader_speed < STANDSTILL_SPEED)).sum())
-            for e in events
-        )
+        still = sum(int(standing(e.follower_speed, e.leader_speed).sum()) for e in events)
         return still >= MIN_STANDING
 
     return sum(stands(evs) for evs in drivers.values()) / len(drivers)
