@@ -4,6 +4,7 @@ acceleration; constant dt): the in-memory form, file I/O and validation."""
 from __future__ import annotations
 
 import hashlib
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
@@ -342,6 +343,54 @@ def summarize(events: Sequence[Event]) -> dict:
         },
         "dt": sorted({e.dt for e in events}),
     }
+
+
+def resample(event: Event, dt: float) -> Event:
+    """The event on a grid of step `dt` from its first sample to no later than its last.
+
+    Linear interpolation; onto a coarser grid after a centred moving average over `dt`, so that
+    what the old rate saw between the new samples is averaged, not aliased. A derived
+    acceleration is derived again from the new speeds; a measured one is resampled as the rest.
+    """
+    if not (math.isfinite(dt) and 0.0 < dt <= 1.0):
+        raise EventsError(f"dt {dt} is outside (0, 1] s")
+    if math.isclose(dt, event.dt, rel_tol=DT_TOLERANCE):
+        return event
+    t_old = event.dt * np.arange(len(event))
+    t_new = dt * np.arange(math.floor(t_old[-1] / dt + 1e-9) + 1)
+    width = round(dt / event.dt) | 1  # odd, so that the average stays centred
+    if width > 1 and len(event) < width:
+        width = len(event) if len(event) % 2 else len(event) - 1
+
+    def onto_grid(values: np.ndarray) -> np.ndarray:
+        x = _moving_average(np.asarray(values, dtype=np.float64), width) if width > 1 else values
+        return np.interp(t_new, t_old, x)
+
+    speed = onto_grid(event.follower_speed)
+    accel = smoothed_accel(speed, dt) if event.accel_derived else onto_grid(event.follower_accel)
+    return Event(
+        driver_id=event.driver_id,
+        event_id=event.event_id,
+        dt=dt,
+        spacing=onto_grid(event.spacing),
+        follower_speed=speed,
+        leader_speed=onto_grid(event.leader_speed),
+        follower_accel=np.asarray(accel, dtype=np.float64),
+        t0=event.t0,
+        accel_derived=event.accel_derived,
+    )
+
+
+def _moving_average(x: np.ndarray, width: int) -> np.ndarray:
+    """Centred mean over `width` (odd) samples, over fewer at the edges; summed in a fixed
+    order, as `smoothed_accel` is, so that every CPU gives the same bits."""
+    half = width // 2
+    padded = np.concatenate([np.zeros(half), x, np.zeros(half)])
+    inside = np.concatenate([np.zeros(half), np.ones(len(x)), np.zeros(half)])
+    n = len(x)
+    total = _fixed_order_sum(np.ones(width), [padded[k : k + n] for k in range(width)])
+    count = _fixed_order_sum(np.ones(width), [inside[k : k + n] for k in range(width)])
+    return total / count
 
 
 def split_windows(event: Event, length: int, *, min_len: int) -> list[Event]:

@@ -1,9 +1,19 @@
+import math
+
 import numpy as np
 import pandas as pd
 import pytest
 
-from metafollower.events import EventsError, read_events, smoothed_accel, write_events
-from trainer.cli import main
+from metafollower.events import (
+    Event,
+    EventsError,
+    read_events,
+    resample,
+    smoothed_accel,
+    validate_event,
+    write_events,
+)
+from trainer.cli import _load, main
 
 
 def _frame(n_events: int = 2, n: int = 30, dt: float = 0.1) -> pd.DataFrame:
@@ -176,3 +186,100 @@ def test_gzip_and_parquet_files(tmp_path, synthetic_events) -> None:
         np.testing.assert_allclose(
             back[2].leader_speed, synthetic_events[2].leader_speed, rtol=1e-5
         )
+
+
+def _wave(dt: float, seconds: float = 20.0, *, derived: bool = False) -> Event:
+    """A follower whose speed swings slowly (period 8 s) around 12 m/s behind a 12 m/s leader."""
+    t = dt * np.arange(round(seconds / dt) + 1)
+    speed = 12.0 + 2.0 * np.sin(2 * np.pi * t / 8.0)
+    accel = 2.0 * (2 * np.pi / 8.0) * np.cos(2 * np.pi * t / 8.0)
+    spacing = 30.0 - (2.0 * 8.0 / (2 * np.pi)) * (1.0 - np.cos(2 * np.pi * t / 8.0))
+    return Event("d@human", "e0", dt, spacing, speed, np.full_like(t, 12.0), accel, 5.0, derived)
+
+
+@pytest.mark.parametrize("dt", [0.04, 0.2, 0.5])
+def test_resample_keeps_a_slow_signal_and_the_grid(dt: float) -> None:
+    src = _wave(0.1)
+    out = resample(src, dt)
+    assert out.dt == dt and out.t0 == src.t0 and (out.driver_id, out.event_id) == ("d@human", "e0")
+    assert len(out) == math.floor(20.0 / dt + 1e-9) + 1  # first sample to no later than the last
+    truth = _wave(dt)
+    n = len(out)
+    # interpolation and the moving average over dt cost little on an 8 s swing (away from edges)
+    inner = slice(3, n - 3)
+    # m/s: straight lines between samples; the average over dt shaves the peaks
+    tolerance = {0.04: 2e-3, 0.2: 0.02, 0.5: 0.1}[dt]
+    np.testing.assert_allclose(
+        out.follower_speed[inner], truth.follower_speed[:n][inner], atol=tolerance
+    )
+    np.testing.assert_allclose(out.spacing[inner], truth.spacing[:n][inner], atol=5 * tolerance)
+    validate_event(out)
+    back = resample(out, 0.1)
+    np.testing.assert_allclose(
+        back.follower_speed[5:-5], src.follower_speed[: len(back)][5:-5], atol=2 * tolerance
+    )
+
+
+def test_resample_averages_rather_than_aliases() -> None:
+    """A jitter at the old rate's Nyquist frequency is averaged away on a coarser grid; picking
+    every third sample would turn it into a constant offset of its full size."""
+    src = _wave(0.1)
+    jitter = 0.5 * (-1.0) ** np.arange(len(src))
+    noisy = Event(
+        src.driver_id,
+        src.event_id,
+        0.1,
+        src.spacing,
+        src.follower_speed + 1.0 + jitter,
+        src.leader_speed,
+        src.follower_accel,
+    )
+    out = resample(noisy, 0.3)
+    clean = resample(
+        Event(
+            src.driver_id,
+            src.event_id,
+            0.1,
+            src.spacing,
+            src.follower_speed + 1.0,
+            src.leader_speed,
+            src.follower_accel,
+        ),
+        0.3,
+    )
+    assert np.abs(out.follower_speed - clean.follower_speed)[1:-1].max() < 0.5 / 3 + 1e-9
+    assert np.abs(noisy.follower_speed[::3] - clean.follower_speed).max() == pytest.approx(
+        0.5, abs=0.05
+    )
+
+
+def test_resample_derives_a_derived_acceleration_again() -> None:
+    out = resample(_wave(0.1, derived=True), 0.2)
+    assert out.accel_derived
+    np.testing.assert_allclose(out.follower_accel, smoothed_accel(out.follower_speed, 0.2))
+    src = _wave(0.1)
+    assert resample(src, 0.1 * (1 + 1e-5)) is src  # within the dt tolerance: left as it is
+
+
+def test_cli_resample_and_a_test_file_at_another_dt(tmp_path, capsys) -> None:
+    path = tmp_path / "fine.csv"
+    _frame(n_events=3, n=60, dt=0.05).to_csv(path, index=False)
+    out = tmp_path / "coarse.csv"
+    assert main(["resample", "--events", str(path), "--dt", "0.1", "--out", str(out)]) == 0
+    assert "3 events from dt 0.05 s to 0.1 s" in capsys.readouterr().out
+    events = read_events(out)
+    assert {e.dt for e in events} == {0.1} and [len(e) for e in events] == [30, 30, 30]
+    # evaluate puts a test file at another dt on the training file's, and says so
+    events, dts = _load(str(path), 11, dt=0.1)
+    assert dts == [0.05] and {e.dt for e in events} == {0.1}
+    assert "resampled to 0.1 s" in capsys.readouterr().out
+    # one file at two dt is refused, with the command that mends it
+    mixed = pd.concat(
+        [
+            _frame(n_events=3),
+            _frame(n_events=3, dt=0.05).assign(event_id=lambda d: "f" + d.event_id),
+        ]
+    )
+    mixed.to_csv(tmp_path / "mixed.csv", index=False)
+    with pytest.raises(EventsError, match="python -m trainer resample"):
+        _load(str(tmp_path / "mixed.csv"), 11)

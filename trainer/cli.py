@@ -22,6 +22,7 @@ from metafollower.events import (
     read_events,
     require_min_events,
     require_min_length,
+    resample,
     summarize,
     write_events,
 )
@@ -262,6 +263,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="events file to write")
 
     p = sub.add_parser(
+        "resample", help="events onto another sample interval (a model runs at its training dt)"
+    )
+    p.add_argument("--events", required=True, help="canonical events file")
+    p.add_argument("--dt", type=float, required=True, help="the new sample interval, s")
+    p.add_argument("--out", required=True, help="events file to write")
+
+    p = sub.add_parser(
         "identify", help="synthetic drivers with known IDM parameters: is each one identified?"
     )
     p.add_argument("--out", required=True, help="report prefix (PREFIX.json, PREFIX.md)")
@@ -307,14 +315,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _load(path: str, min_len: int) -> list[Event]:
+def _load(path: str, min_len: int, *, dt: float | None = None) -> tuple[list[Event], list[float]]:
+    """A file's events, checked, and the dt they came at; with `dt`, resampled to it."""
     events = read_events(path)
+    dts = sorted({e.dt for e in events})
+    if dt is not None and dts != [dt]:
+        print(f"{path}: events at dt {', '.join(map(str, dts))} s resampled to {dt} s")
+        events = [resample(e, dt) for e in events]
+    elif len(dts) > 1:
+        raise EventsError(
+            f"{path}: events at several dt {dts}; put them on one "
+            f"(python -m trainer resample --events {path} --dt {dts[0]} --out FILE)"
+        )
     require_min_length(events, min_len, source=path)
     require_min_events(group_by_driver(events), MIN_EVENTS_PER_DRIVER, source=path)
-    dts = sorted({e.dt for e in events})
-    if len(dts) > 1:
-        raise EventsError(f"{path}: events at several dt {dts}; resample to one dt")
-    return events
+    return events, dts
 
 
 def cmd_import(args: argparse.Namespace) -> None:
@@ -351,7 +366,7 @@ def cmd_train(args: argparse.Namespace) -> None:
     tc = _train_config(args, base.train)
     share = _task_share(args, tc)
     if args.events:
-        events, source = _load(args.events, tc.history + 1), args.events
+        events, source = _load(args.events, tc.history + 1)[0], args.events
     else:
         events, source = generate(seed=args.seed), f"synthetic(seed={args.seed})"
     metrics_rows = None
@@ -463,7 +478,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         )
     min_len = tc.history + 1
     if args.events and not (args.train_events or args.test_events):
-        events = _load(args.events, min_len)
+        events, _ = _load(args.events, min_len)
         # every seed draws its own partition; --quick runs fold 0 of each
         splits = seeded_vehicle_folds(
             group_by_driver(events), args.folds, args.seeds, first=1 if args.quick else None
@@ -476,12 +491,9 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         )
         data = {"source": args.events, "hash": events_hash(events), **summarize(events)}
     elif args.train_events and args.test_events and not args.events:
-        train, test = _load(args.train_events, min_len), _load(args.test_events, min_len)
-        if train[0].dt != test[0].dt:
-            raise EventsError(
-                f"{args.test_events}: dt {test[0].dt} differs from "
-                f"{args.train_events}'s {train[0].dt}"
-            )
+        train, _ = _load(args.train_events, min_len)
+        # the model runs at its training data's dt: test events at another are put on it
+        test, test_dts = _load(args.test_events, min_len, dt=train[0].dt)
         splits = [
             Split(0, group_by_driver(train), group_by_driver(test), ["(all of the test file)"])
         ]
@@ -492,6 +504,8 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
             **summarize(test),
             "train": summarize(train),
         }
+        if test_dts != [train[0].dt]:
+            data["resampled_from_dt"] = test_dts
     else:
         raise EventsError("give either --events FILE, or both --train-events A and --test-events B")
     code = code_version()  # before the run: what the results come from
@@ -547,6 +561,14 @@ def cmd_subset(args: argparse.Namespace) -> None:
         print(f"driver dropped, fewer than {MIN_EVENTS_PER_DRIVER} events left: {d}")
     s = summarize(kept)
     print(f"wrote {args.out}: {s['drivers']} drivers, {s['events']} events")
+
+
+def cmd_resample(args: argparse.Namespace) -> None:
+    events = read_events(args.events)
+    out = [resample(e, args.dt) for e in events]
+    write_events(out, args.out)
+    before = ", ".join(map(str, sorted({e.dt for e in events})))
+    print(f"wrote {args.out}: {len(out)} events from dt {before} s to {args.dt} s")
 
 
 def cmd_identify(args: argparse.Namespace) -> None:
@@ -635,6 +657,7 @@ COMMANDS = {
     "style": cmd_style,
     "identify": cmd_identify,
     "subset": cmd_subset,
+    "resample": cmd_resample,
     "composition": cmd_composition,
     "profile": cmd_profile,
 }
