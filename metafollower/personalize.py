@@ -19,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from metafollower.adapt import AdaptConfig, Params, adapt, delta, stands
 from metafollower.artifact import Artifact
 from metafollower.backend import to_numpy
-from metafollower.events import Event, split_windows
+from metafollower.events import Event, resample, split_windows
 from metafollower.model import CarFollower, ModelConfig
 from metafollower.simulate import Batch, spacing_mse
 
@@ -27,8 +27,7 @@ MIN_HELD_OUT = 1  # held-out windows a delta must improve on (strictly) to be ac
 
 
 class NotAdaptable(ValueError):
-    """The events cannot personalise this model: none is longer than its warm-up window, or
-    they are sampled at another dt."""
+    """The events cannot personalise this model: none is longer than its warm-up window."""
 
 
 class AdaptationRecord(BaseModel):
@@ -126,10 +125,8 @@ class Adapter:
         started = time.perf_counter()
         config = self.config if steps is None else replace(self.config, steps=steps)
         cfg = self.model.config
+        events = [resample(e, cfg.dt) for e in events]  # the model runs at its own dt
         _, validation_events = split_for_guard(events, config.validation_share)
-        other_dt = sorted({e.dt for e in events if not math.isclose(e.dt, cfg.dt, rel_tol=1e-6)})
-        if other_dt:
-            raise NotAdaptable(f"events at dt {other_dt} s; the model's dt is {cfg.dt} s")
         support = adaptation_batch(events, cfg, config)
         if support is None:
             raise NotAdaptable(

@@ -53,6 +53,18 @@ Dt = Annotated[
         "(GET /v1/models/active: manifest.model.dt), else 422",
     ),
 ]
+# A stored event keeps its own rate: adapting resamples it to the model's dt.
+EventDt = Annotated[
+    float,
+    Field(
+        gt=0.0,
+        le=1.0,
+        allow_inf_nan=False,
+        strict=True,
+        description="sample interval, s; stored as given, resampled to the model's dt "
+        "(GET /v1/models/active: manifest.model.dt) where they differ",
+    ),
+]
 # Printable, no whitespace, no control characters (C0, DEL, C1), usable in a URL path.
 ID_PATTERN = r"^[^\x00-\x20\x7f-\x9f\s/?#]+$"
 ExternalId = Annotated[str, Field(min_length=1, max_length=128, pattern=ID_PATTERN)]
@@ -108,6 +120,7 @@ class History(_Body):
 
 
 class EventIn(History):
+    dt: EventDt
     event_id: ExternalId
     follower_accel: list[Accel] | None = Field(default=None, max_length=HARD_SAMPLE_CAP)
 

@@ -25,12 +25,15 @@ def check_events(events: list[EventIn], model: ActiveModel, settings: Settings) 
         )
     shortest = model.window + 1
     for i, ev in enumerate(events):
-        check_dt(ev.dt, model, f"events[{i}].dt")
         n = len(ev.spacing)
-        if n < shortest:
+        # at another dt the event is resampled to the model's when adapting: it must cover as
+        # long a time as the model's window + 1 samples do
+        if (n - 1) * ev.dt < model.window * model.dt * (1 - 1e-6):
+            at = "" if math.isclose(ev.dt, model.dt, rel_tol=1e-6) else f" at dt {ev.dt} s"
             raise invalid(
                 f"events[{i}].spacing",
-                f"{n} samples; an event needs at least {shortest} (the model's window + 1)",
+                f"{n} samples{at}; an event needs at least {shortest} at the model's "
+                f"{model.dt} s (its window + 1), {model.window * model.dt:g} s",
             )
         if n > settings.max_event_samples:
             raise invalid(

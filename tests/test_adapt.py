@@ -122,6 +122,22 @@ def test_the_adapters_support_losses_are_spacing_mse_with_a_speed_term_too(
     assert not torch.allclose(a, b)
 
 
+def test_the_adapter_puts_events_at_another_dt_on_the_models(
+    small_model: CarFollower, synthetic_events
+) -> None:
+    from metafollower.events import resample
+    from metafollower.personalize import Adapter, start_of
+
+    events = next(iter(group_by_driver(synthetic_events).values()))[:4]
+    coarse = [resample(e, 0.2) for e in events]
+    adapter = Adapter(small_model, start_of(small_model), AdaptConfig(steps=1))
+    # the same outcome as the caller resampling them first: the events at 0.2 s go on 0.1 s
+    given = adapter.personalize(coarse)
+    by_hand = adapter.personalize([resample(e, small_model.config.dt) for e in coarse])
+    assert given.support_loss_after == by_hand.support_loss_after
+    assert given.events_used == by_hand.events_used > 0
+
+
 def test_the_adapter_refuses_events_it_cannot_adapt_on(
     small_model: CarFollower, synthetic_events
 ) -> None:
@@ -133,8 +149,6 @@ def test_the_adapter_refuses_events_it_cannot_adapt_on(
 
     events = next(iter(group_by_driver(synthetic_events).values()))[:4]
     adapter = Adapter(small_model, start_of(small_model), AdaptConfig(steps=1))
-    with pytest.raises(NotAdaptable, match="dt"):
-        adapter.personalize([replace(e, dt=0.2) for e in events])
     n = small_model.config.history  # no sample after the warm-up: nothing to simulate
     short = [
         replace(e, spacing=e.spacing[:n], follower_speed=e.follower_speed[:n],

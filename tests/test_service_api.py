@@ -112,7 +112,7 @@ def test_events_for_unknown_driver_are_404(client: TestClient) -> None:
         (lambda e: e["spacing"].__setitem__(7, -2.0), "events[1].spacing[7]"),
         (lambda e: e["follower_speed"].__setitem__(3, 95.0), "events[1].follower_speed[3]"),
         (lambda e: e["leader_speed"].pop(), "events[1]"),
-        (lambda e: e.__setitem__("dt", 0.2), "events[1].dt"),
+        (lambda e: e.__setitem__("dt", 1.5), "events[1].dt"),
         (
             lambda e: e.update(
                 spacing=e["spacing"][:5],
@@ -169,6 +169,41 @@ def test_adapt_then_predict_personalised(client: TestClient) -> None:
     assert after["personalized"] is result["activated"]
     driver = client.get("/v1/drivers/alice", headers=A).json()
     assert (driver["adaptation"] is not None) is result["activated"]
+
+
+def test_events_at_another_dt_are_stored_and_adapted_at_the_models(
+    client: TestClient, tmp_path
+) -> None:
+    """A fleet logging at 20 Hz posts its events as they are; adapting puts them on the model's
+    0.1 s, so the driver adapts as its 10 Hz recording does (to the resampling's error)."""
+    from metafollower.events import read_events, resample
+    from service.events.service import export_events
+
+    events = _create(client, "tenhz")
+    fine = [resample(e, 0.05) for e in events]
+    client.put("/v1/drivers/twentyhz", headers=A)
+    r = client.post(
+        "/v1/drivers/twentyhz/events", headers=A, json={"events": [event_json(e) for e in fine]}
+    )
+    assert r.status_code == 201, r.text
+    listed = client.get("/v1/drivers/twentyhz/events", headers=A).json()["events"]
+    assert {e["dt"] for e in listed} == {0.05}  # stored as given
+    ten, twenty = (
+        client.post(f"/v1/drivers/{d}/adapt", headers=A, json={"wait": True}).json()
+        for d in ("tenhz", "twentyhz")
+    )
+    assert twenty["events_used"] == ten["events_used"]
+    assert twenty["support_loss_before"] == pytest.approx(ten["support_loss_before"], rel=0.05)
+    path = tmp_path / "export.csv"
+    export_events(client.app.state.mf, fleet_id=None, path=path)  # type: ignore[attr-defined]
+    assert {e.dt for e in read_events(path)} == {0.1}  # one dt per file, the model's
+    # an event must last as long as the model's window + 1 samples, at whatever rate
+    short = event_json(fine[0])
+    for name in ("spacing", "follower_speed", "leader_speed"):
+        short[name] = short[name][:15]  # 0.7 s at 20 Hz; the window is 1 s
+    r = client.post("/v1/drivers/twentyhz/events", headers=A, json={"events": [short]})
+    assert r.status_code == 422 and "events[0].spacing" in r.json()["detail"], r.text
+    assert "at dt 0.05 s" in r.json()["detail"]
 
 
 def test_adapt_as_a_job(client: TestClient) -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
-from metafollower.events import write_events
+from metafollower.events import resample, write_events
 from service.drivers.queries import drivers_with_events, resolve
 from service.errors import Conflict
 from service.events import queries
@@ -91,14 +91,16 @@ def exported_driver_id(fleet: str, driver_id: str) -> str:
 
 
 def export_events(state: AppState, *, fleet_id: int | None, path: Path) -> int:
-    """Write the stored events as a canonical events file (driver ids as FLEET/DRIVER)."""
+    """Write the stored events as a canonical events file (driver ids as FLEET/DRIVER), all at
+    the served model's dt (a file has one)."""
+    dt = active_model(state).dt
     events = []
     with state.db.reading() as s:
         for fid, fleet_name, driver_id in drivers_with_events(s, fleet_id=fleet_id):
             driver = resolve(s, fleet_id=fid, driver_id=driver_id)
             for ev in queries.load_events(s, driver=driver):
                 ev.driver_id = exported_driver_id(fleet_name, driver_id)
-                events.append(ev)
+                events.append(resample(ev, dt))
     if events:
         write_events(events, path)
     return len(events)
