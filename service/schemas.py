@@ -42,28 +42,20 @@ Accel = Annotated[
         description="m/s²",
     ),
 ]
-Dt = Annotated[
-    float,
-    Field(
-        gt=0.0,
-        le=1.0,
-        allow_inf_nan=False,
-        strict=True,
-        description="sample interval, s; must equal the active model's dt "
-        "(GET /v1/models/active: manifest.model.dt), else 422",
-    ),
-]
+
+
+def _sample_interval(rule: str) -> Any:
+    """A dt field: a sample interval in (0, 1] s, with what the service does with it."""
+    return Field(
+        gt=0.0, le=1.0, allow_inf_nan=False, strict=True, description=f"sample interval, s; {rule}"
+    )
+
+
+_MODEL_DT = "the active model's dt (GET /v1/models/active: manifest.model.dt)"
+Dt = Annotated[float, _sample_interval(f"must equal {_MODEL_DT}, else 422")]
 # A stored event keeps its own rate: adapting resamples it to the model's dt.
 EventDt = Annotated[
-    float,
-    Field(
-        gt=0.0,
-        le=1.0,
-        allow_inf_nan=False,
-        strict=True,
-        description="sample interval, s; stored as given, resampled to the model's dt "
-        "(GET /v1/models/active: manifest.model.dt) where they differ",
-    ),
+    float, _sample_interval(f"stored as given, resampled to {_MODEL_DT} where they differ")
 ]
 # Printable, no whitespace, no control characters (C0, DEL, C1), usable in a URL path.
 ID_PATTERN = r"^[^\x00-\x20\x7f-\x9f\s/?#]+$"
