@@ -354,10 +354,11 @@ def resample(event: Event, dt: float) -> Event:
     """
     if not (math.isfinite(dt) and 0.0 < dt <= 1.0):
         raise EventsError(f"dt {dt} is outside (0, 1] s")
-    if math.isclose(dt, event.dt, rel_tol=DT_TOLERANCE):
+    n_new = resampled_length(len(event), event.dt, dt)
+    if n_new == len(event) and math.isclose(dt, event.dt, rel_tol=DT_TOLERANCE):
         return event
     t_old = event.dt * np.arange(len(event))
-    t_new = dt * np.arange(math.floor(t_old[-1] / dt + 1e-9) + 1)
+    t_new = dt * np.arange(n_new)
     width = round(dt / event.dt) | 1  # odd, so that the average stays centred
     if width > 1 and len(event) < width:
         width = len(event) if len(event) % 2 else len(event) - 1
@@ -379,6 +380,13 @@ def resample(event: Event, dt: float) -> Event:
         t0=event.t0,
         accel_derived=event.accel_derived,
     )
+
+
+def resampled_length(n: int, dt_from: float, dt_to: float) -> int:
+    """Samples that `resample` gives an event of `n` samples at `dt_from` on `dt_to`."""
+    if math.isclose(dt_from, dt_to, rel_tol=DT_TOLERANCE):
+        return n
+    return math.floor((n - 1) * dt_from / dt_to + 1e-9) + 1
 
 
 def _moving_average(x: np.ndarray, width: int) -> np.ndarray:

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from metafollower.events import resampled_length
 from service.config import Settings
 from service.errors import invalid
 from service.events.queries import PreparedEvent
@@ -26,9 +27,9 @@ def check_events(events: list[EventIn], model: ActiveModel, settings: Settings) 
     shortest = model.window + 1
     for i, ev in enumerate(events):
         n = len(ev.spacing)
-        # at another dt the event is resampled to the model's when adapting: it must cover as
-        # long a time as the model's window + 1 samples do
-        if (n - 1) * ev.dt < model.window * model.dt * (1 - 1e-6):
+        # at another dt the event is resampled to the model's when adapting: it must keep the
+        # model's window + 1 samples there
+        if resampled_length(n, ev.dt, model.dt) < shortest:
             at = "" if math.isclose(ev.dt, model.dt, rel_tol=1e-6) else f" at dt {ev.dt} s"
             raise invalid(
                 f"events[{i}].spacing",
