@@ -67,6 +67,11 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         "events choosing (on)",
     )
     g.add_argument(
+        "--select-with-choice",
+        action=argparse.BooleanOptionalAction,
+        help="meta-validation personalises with the standstill choice too (on)",
+    )
+    g.add_argument(
         "--learned-lr",
         action=argparse.BooleanOptionalAction,
         help="Meta-SGD per-weight inner rates (on)",
@@ -167,6 +172,7 @@ def _train_config(args: argparse.Namespace, base):
         "lag_rate_scale": args.lag_rate_scale,
         # either flag decides; neither leaves it to the training data (`standstill_auto`)
         "standstill_auto": False if args.standstill_start is not None else None,
+        "select_with_choice": args.select_with_choice,
     }
     config = replace(base, adapt=adapt, **{k: v for k, v in over.items() if v is not None})
     assert isinstance(adapt, AdaptConfig)

@@ -136,6 +136,11 @@ class TrainConfig:
     # so a driver's standing gap is the only measure of it (ablation round 31). An explicit
     # `adapt.standstill_start` wins; False here leaves the configured value as it is.
     standstill_auto: bool = True
+    # Meta-validation scores each checkpoint by personalising its drivers: with the standstill
+    # choice in that personalisation (True) or without it (False). The choice can favour one
+    # checkpoint's standing drivers, and a score lowered that way kept outer step 0 in one fold
+    # of the second draw (ablation round 32).
+    select_with_choice: bool = True
     finetune_steps: int = 20  # baselines: Adam steps on the support events
     finetune_lr: float = 1e-3
     scratch_iters: int = 150  # "LSTM, no pre-train": Adam steps from a random init
@@ -575,7 +580,10 @@ def personalized_validation(
 ) -> float:
     """Mean over drivers of the query spacing MSE after personalisation as the service runs it."""
     lrs = {n: r.detach().clone() for n, r in rates().items()} if rates is not None else None
-    adapter = Adapter(model, start_of(model), config.adapt, lrs)
+    adapt = config.adapt
+    if not config.select_with_choice:
+        adapt = replace(adapt, standstill_choice=False)
+    adapter = Adapter(model, start_of(model), adapt, lrs)
 
     def score(position: int) -> torch.Tensor:
         task = tasks[position]
