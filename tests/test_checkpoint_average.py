@@ -75,3 +75,27 @@ def test_average_of_the_checks_after_the_start(setting, mode: str) -> None:
     else:
         assert history["best_iteration"] == best_single
         assert not torch.equal(kept["b_head"], mean["b_head"])
+
+
+def test_meta_validation_personalises_with_or_without_the_choice(setting, monkeypatch) -> None:
+    """`select_with_choice=False` scores checkpoints by the recipe's personalisation with the
+    standstill choice off; the served recipe keeps it (these synthetic drivers never stand, so
+    the two scores agree)."""
+    import trainer.training as training
+
+    config, model, validation = setting
+    seen: list[bool] = []
+
+    class Spy(training.Adapter):
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            seen.append(self.config.standstill_choice)
+
+    monkeypatch.setattr(training, "Adapter", Spy)
+    rates = InnerRates(model, config.adapt)
+    scores = [
+        personalized_validation(model, validation, replace(config, select_with_choice=flag), rates)
+        for flag in (True, False)
+    ]
+    assert config.adapt.standstill_choice and seen == [True, False]
+    assert scores[0] == scores[1]
