@@ -69,7 +69,7 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--select-with-choice",
         action=argparse.BooleanOptionalAction,
-        help="meta-validation personalises with the standstill choice too (on)",
+        help="meta-validation personalises with the standstill choice too (off)",
     )
     g.add_argument(
         "--learned-lr",

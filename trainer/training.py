@@ -137,10 +137,10 @@ class TrainConfig:
     # `adapt.standstill_start` wins; False here leaves the configured value as it is.
     standstill_auto: bool = True
     # Meta-validation scores each checkpoint by personalising its drivers: with the standstill
-    # choice in that personalisation (True) or without it (False). The choice can favour one
-    # checkpoint's standing drivers, and a score lowered that way kept outer step 0 in one fold
-    # of the second draw (ablation round 32).
-    select_with_choice: bool = True
+    # choice in that personalisation (True) or without it (False, shipped). The choice's
+    # per-driver pick moves a checkpoint's score by more than the checkpoints differ: with it,
+    # one fold of the second draw kept outer step 0 and lost 25 % (ablation round 32).
+    select_with_choice: bool = False
     finetune_steps: int = 20  # baselines: Adam steps on the support events
     finetune_lr: float = 1e-3
     scratch_iters: int = 150  # "LSTM, no pre-train": Adam steps from a random init
