@@ -1,7 +1,7 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <additional>
     <!--
-    MetaFollower vType for population model: population model (driver not adapted), model lstm_idm-20261224153945-65988fe7.
+    MetaFollower vType for population model: population model (driver not adapted), model lstm_idm-20261224182239-65988fe7.
     IDM fitted by least squares to the profile's manoeuvres (plain IDM stepped as SUMO
     does: one evaluation per step, ballistic position update); fit error:
       RMS spacing 1.687 m, RMS speed 0.226 m/s over all;
@@ -23,7 +23,7 @@
     -->
     <vType id="population" carFollowModel="IDM" accel="1.6479" decel="1.2549" emergencyDecel="9.0000" tau="1.4344" minGap="4.7347" maxSpeed="30.7201" delta="5.1159" stepping="0.1" speedFactor="1" speedDev="0" length="4.5"/>
     <!--
-    MetaFollower vType for AUDI_A4@human: personalised, model lstm_idm-20261224153945-65988fe7.
+    MetaFollower vType for AUDI_A4@human: personalised, model lstm_idm-20261224182239-65988fe7.
     IDM fitted by least squares to the profile's manoeuvres (plain IDM stepped as SUMO
     does: one evaluation per step, ballistic position update); fit error:
       RMS spacing 1.983 m, RMS speed 0.276 m/s over all;
@@ -45,7 +45,7 @@
     -->
     <vType id="AUDI_A4@human" carFollowModel="IDM" accel="1.6944" decel="1.1807" emergencyDecel="9.0000" tau="1.6536" minGap="6.9582" maxSpeed="30.7966" delta="4.1155" stepping="0.1" speedFactor="1" speedDev="0" length="4.5"/>
     <!--
-    MetaFollower vType for MERCEDES_GLE450@human: personalised, model lstm_idm-20261224153945-65988fe7.
+    MetaFollower vType for MERCEDES_GLE450@human: personalised, model lstm_idm-20261224182239-65988fe7.
     IDM fitted by least squares to the profile's manoeuvres (plain IDM stepped as SUMO
     does: one evaluation per step, ballistic position update); fit error:
       RMS spacing 1.774 m, RMS speed 0.249 m/s over all;
@@ -67,7 +67,7 @@
     -->
     <vType id="MERCEDES_GLE450@human" carFollowModel="IDM" accel="1.4469" decel="1.0130" emergencyDecel="9.0000" tau="1.3055" minGap="4.0679" maxSpeed="30.5274" delta="6.8969" stepping="0.1" speedFactor="1" speedDev="0" length="4.5"/>
     <!--
-    MetaFollower vType for TESLA_MODELS@human: personalised, model lstm_idm-20261224153945-65988fe7.
+    MetaFollower vType for TESLA_MODELS@human: personalised, model lstm_idm-20261224182239-65988fe7.
     IDM fitted by least squares to the profile's manoeuvres (plain IDM stepped as SUMO
     does: one evaluation per step, ballistic position update); fit error:
       RMS spacing 1.493 m, RMS speed 0.240 m/s over all;
@@ -89,7 +89,7 @@
     -->
     <vType id="TESLA_MODELS@human" carFollowModel="IDM" accel="1.4835" decel="1.4134" emergencyDecel="9.0000" tau="1.3699" minGap="4.1016" maxSpeed="30.5644" delta="6.6568" stepping="0.1" speedFactor="1" speedDev="0" length="4.5"/>
     <!--
-    MetaFollower vType for BMW_I3@ACC-S: personalised, model lstm_idm-20261224153945-65988fe7.
+    MetaFollower vType for BMW_I3@ACC-S: personalised, model lstm_idm-20261224182239-65988fe7.
     IDM fitted by least squares to the profile's manoeuvres (plain IDM stepped as SUMO
     does: one evaluation per step, ballistic position update); fit error:
       RMS spacing 1.090 m, RMS speed 0.163 m/s over all;
@@ -112,7 +112,7 @@
     -->
     <vType id="BMW_I3@ACC-S" carFollowModel="IDM" accel="2.1095" decel="1.6449" emergencyDecel="9.0000" tau="1.1930" minGap="5.2675" maxSpeed="30.4706" delta="8.4973" stepping="0.1" speedFactor="1" speedDev="0" length="4.5"/>
     <!--
-    MetaFollower vType for TESLA_MODEL3@ACC-L: personalised, model lstm_idm-20261224153945-65988fe7.
+    MetaFollower vType for TESLA_MODEL3@ACC-L: personalised, model lstm_idm-20261224182239-65988fe7.
     IDM fitted by least squares to the profile's manoeuvres (plain IDM stepped as SUMO
     does: one evaluation per step, ballistic position update); fit error:
       RMS spacing 2.593 m, RMS speed 0.308 m/s over all;
@@ -134,7 +134,7 @@
     -->
     <vType id="TESLA_MODEL3@ACC-L" carFollowModel="IDM" accel="1.3358" decel="0.9154" emergencyDecel="9.0000" tau="2.2181" minGap="5.1546" maxSpeed="30.3545" delta="3.8195" stepping="0.1" speedFactor="1" speedDev="0" length="4.5"/>
     <!--
-    MetaFollower vType for JAGUAR_I_PACE@ACC-L: personalised, model lstm_idm-20261224153945-65988fe7.
+    MetaFollower vType for JAGUAR_I_PACE@ACC-L: personalised, model lstm_idm-20261224182239-65988fe7.
     IDM fitted by least squares to the profile's manoeuvres (plain IDM stepped as SUMO
     does: one evaluation per step, ballistic position update); fit error:
       RMS spacing 1.944 m, RMS speed 0.270 m/s over all;
