@@ -99,3 +99,42 @@ def test_meta_validation_personalises_with_or_without_the_choice(setting, monkey
     ]
     assert config.adapt.standstill_choice and seen == [True, False]
     assert scores[0] == scores[1]
+
+
+@pytest.mark.parametrize(
+    ("margin", "scores", "kept"),
+    [
+        (0.0, [9.0, 9.3, 9.2], 0),  # the plain minimum: the start by 2 %
+        (0.1, [9.0, 9.3, 9.2], 4),  # within the margin: the best later check
+        (0.1, [8.0, 9.3, 9.2], 0),  # more than 10 % better: the start
+    ],
+)
+def test_the_start_is_kept_only_beyond_the_margin(
+    setting, monkeypatch, margin: float, scores: list[float], kept: int
+) -> None:
+    """`start_margin`: outer step 0 must validate better than the best later check by more
+    than the share, or the best later check is kept, weights and rates both."""
+    import trainer.training as training
+
+    config, base, validation = setting
+    config = replace(config, start_margin=margin)
+    model = build_model("lstm_idm", [e for t in validation for e in t.support_events], config,
+                        init_idm=None, seed=0)  # fmt: skip
+    model.load_state_dict(base.state_dict())
+    rates = InnerRates(model, config.adapt)
+    start = {n: p.detach().clone() for n, p in model.named_parameters()}
+    scripted = iter(scores)
+    monkeypatch.setattr(training, "personalized_validation", lambda *a, **k: next(scripted))
+    selection = _Selection(model, rates, validation, config)
+    states = _walk(selection, model, rates)
+    selection.keep_best()
+    assert selection.history["best_iteration"] == kept
+    assert [it for it, _ in selection.history["validation"]] == [0, 2, 4]
+    expected = start if kept == 0 else states[kept // 2 - 1]
+    for n, p in model.named_parameters():
+        assert torch.equal(p.detach(), expected[n]), n
+
+
+def test_start_margin_is_a_share() -> None:
+    with pytest.raises(ValueError, match="start_margin"):
+        TrainConfig(start_margin=1.0)

@@ -72,6 +72,12 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         help="meta-validation personalises with the standstill choice too (off)",
     )
     g.add_argument(
+        "--start-margin",
+        type=float,
+        help="keep outer step 0 only if it validates better than the best later check by more "
+        "than this share (0)",
+    )
+    g.add_argument(
         "--learned-lr",
         action=argparse.BooleanOptionalAction,
         help="Meta-SGD per-weight inner rates (on)",
@@ -173,6 +179,7 @@ def _train_config(args: argparse.Namespace, base):
         # either flag decides; neither leaves it to the training data (`standstill_auto`)
         "standstill_auto": False if args.standstill_start is not None else None,
         "select_with_choice": args.select_with_choice,
+        "start_margin": args.start_margin,
     }
     config = replace(base, adapt=adapt, **{k: v for k, v in over.items() if v is not None})
     assert isinstance(adapt, AdaptConfig)

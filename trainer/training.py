@@ -141,6 +141,11 @@ class TrainConfig:
     # per-driver pick moves a checkpoint's score by more than the checkpoints differ: with it,
     # one fold of the second draw kept outer step 0 and lost 25 % (ablation round 32).
     select_with_choice: bool = False
+    # The start (outer step 0, the pre-trained network) is kept only where its validation score
+    # beats the best later check's by more than this share (0: the plain minimum). The checks
+    # after it differ by a few per cent on one or two held-out vehicles, so the plain minimum
+    # keeps the start by a noise margin in about one run of four.
+    start_margin: float = 0.0
     finetune_steps: int = 20  # baselines: Adam steps on the support events
     finetune_lr: float = 1e-3
     scratch_iters: int = 150  # "LSTM, no pre-train": Adam steps from a random init
@@ -157,6 +162,8 @@ class TrainConfig:
             raise ValueError("synthetic_accel is a range (low, high) of accelerations > 0 m/s²")
         if self.lag_rate_scale <= 0:
             raise ValueError("lag_rate_scale must be positive")
+        if not 0 <= self.start_margin < 1:
+            raise ValueError("start_margin is a share in [0, 1)")
         if self.lag_rate_scale != 1.0 and not (self.learned_lag and self.adapt.learned_lr):
             raise ValueError("lag_rate_scale scales a learned lag's learned inner rate")
 
@@ -626,6 +633,7 @@ class _Selection:
             "validation": [],
         }
         self.best: tuple[float, int, dict[str, torch.Tensor]] | None = None
+        self.start: tuple[float, int, dict[str, torch.Tensor]] | None = None  # with a margin
         self.checkpoints: list[dict[str, torch.Tensor]] = []  # for checkpoint_average
 
     def check(self, it: int) -> None:
@@ -634,6 +642,9 @@ class _Selection:
             return
         score = personalized_validation(self.model, self.validation, c, self.rates, self.share)
         self.history["validation"].append((it, score))
+        if it == 0 and c.start_margin > 0:  # judged against the later checks in `keep_best`
+            self.start = (score, it, _snapshot(self.model, self.rates))
+            return
         better = self.best is None or score < self.best[0]
         averaged = it > 0 and c.checkpoint_average != "off"
         if better or averaged:
@@ -644,6 +655,9 @@ class _Selection:
                 self.best = (score, it, snapshot)
 
     def keep_best(self) -> None:
+        start, margin = self.start, self.config.start_margin
+        if start is not None and (self.best is None or start[0] < (1 - margin) * self.best[0]):
+            self.best = start
         if self.best is None:
             return
         _restore(self.model, self.rates, self.best[2])
