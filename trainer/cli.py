@@ -78,6 +78,12 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         "than this share (0)",
     )
     g.add_argument(
+        "--validation-events-share",
+        type=float,
+        help="hold back this share of every meta-train driver's latest events; model selection "
+        "scores them beside the held-out vehicles (0)",
+    )
+    g.add_argument(
         "--learned-lr",
         action=argparse.BooleanOptionalAction,
         help="Meta-SGD per-weight inner rates (on)",
@@ -180,6 +186,7 @@ def _train_config(args: argparse.Namespace, base):
         "standstill_auto": False if args.standstill_start is not None else None,
         "select_with_choice": args.select_with_choice,
         "start_margin": args.start_margin,
+        "validation_events_share": args.validation_events_share,
     }
     config = replace(base, adapt=adapt, **{k: v for k, v in over.items() if v is not None})
     assert isinstance(adapt, AdaptConfig)

@@ -146,6 +146,11 @@ class TrainConfig:
     # after it differ by a few per cent on one or two held-out vehicles, so the plain minimum
     # keeps the start by a noise margin in about one run of four.
     start_margin: float = 0.0
+    # More evidence for model selection: from every real meta-train driver this share of its
+    # events, its latest, is held back from pre-training and MAML. Meta-validation then also
+    # personalises each such driver on its own support and scores these later events; the
+    # held-out vehicles and these events each carry half of a check's score (0: vehicles only).
+    validation_events_share: float = 0.0
     finetune_steps: int = 20  # baselines: Adam steps on the support events
     finetune_lr: float = 1e-3
     scratch_iters: int = 150  # "LSTM, no pre-train": Adam steps from a random init
@@ -164,6 +169,8 @@ class TrainConfig:
             raise ValueError("lag_rate_scale must be positive")
         if not 0 <= self.start_margin < 1:
             raise ValueError("start_margin is a share in [0, 1)")
+        if not 0 <= self.validation_events_share < 0.5:
+            raise ValueError("validation_events_share is a share in [0, 0.5)")
         if self.lag_rate_scale != 1.0 and not (self.learned_lag and self.adapt.learned_lr):
             raise ValueError("lag_rate_scale scales a learned lag's learned inner rate")
 
@@ -403,6 +410,7 @@ def meta_train(
     label: str = "MAML",
     rates: InnerRates | None = None,
     validation: Sequence[Task] = (),
+    later: Sequence[Task] = (),
 ) -> dict[str, Any]:
     """MAML: inner loop on support events per driver, outer Adam on the adapted query loss.
 
@@ -414,7 +422,7 @@ def meta_train(
     rng = np.random.default_rng(seed)
     weights = list(model.parameters()) + (list(rates.parameters()) if rates is not None else [])
     opt = _outer_optimizer(model, rates, config)
-    selection = _Selection(model, rates, validation, config)
+    selection = _Selection(model, rates, validation, config, later=later)
     history = selection.history
     D = min(config.meta_batch, len(tasks))
     for it in tqdm(range(config.meta_iters + 1), desc=label, disable=not progress, leave=False):
@@ -471,6 +479,7 @@ def meta_train_first_order(
     rates: InnerRates | None = None,
     validation: Sequence[Task] = (),
     share: TaskShare | None = None,
+    later: Sequence[Task] = (),
 ) -> dict[str, Any]:
     """First-order MAML on the compiled loop: the service's own inner loop per driver, then
     the query loss's gradient at the adapted weights as the outer gradient.
@@ -492,7 +501,7 @@ def meta_train_first_order(
     share = share or TaskShare()
     queries = [t.query.numpy() for t in tasks]
     supports = [t.support.numpy() for t in tasks]
-    selection = _Selection(model, rates, validation, config, share)
+    selection = _Selection(model, rates, validation, config, share, later=later)
     history = selection.history
     D = min(config.meta_batch, len(tasks))
     for it in tqdm(range(config.meta_iters + 1), desc=label, disable=not progress, leave=False):
@@ -614,7 +623,9 @@ def _outer_optimizer(
 
 class _Selection:
     """Model selection of the outer loop: the personalised query error of the validation
-    drivers every `eval_every` steps (and at the start and the end); the best step is kept."""
+    drivers every `eval_every` steps (and at the start and the end); the best step is kept.
+    With `later` tasks (meta-train drivers' held-back events) a check's score is the mean of
+    the two groups' means."""
 
     def __init__(
         self,
@@ -623,24 +634,28 @@ class _Selection:
         validation: Sequence[Task],
         config: TrainConfig,
         share: TaskShare | None = None,
+        *,
+        later: Sequence[Task] = (),
     ):
         self.model, self.rates, self.validation, self.config = model, rates, validation, config
-        self.share = share
+        self.share, self.later = share, later
         self.history: dict[str, Any] = {
             "query_loss": [],
             "support_before": [],
             "grad_norm": [],
             "validation": [],
         }
+        if later:  # (step, held-out vehicles, held-back events) per check
+            self.history["validation_groups"] = []
         self.best: tuple[float, int, dict[str, torch.Tensor]] | None = None
         self.start: tuple[float, int, dict[str, torch.Tensor]] | None = None  # with a margin
         self.checkpoints: list[dict[str, torch.Tensor]] = []  # for checkpoint_average
 
     def check(self, it: int) -> None:
         c = self.config
-        if not self.validation or (it % c.eval_every and it != c.meta_iters):
+        if not (self.validation or self.later) or (it % c.eval_every and it != c.meta_iters):
             return
-        score = personalized_validation(self.model, self.validation, c, self.rates, self.share)
+        score = self.score(it)
         self.history["validation"].append((it, score))
         if it == 0 and c.start_margin > 0:  # judged against the later checks in `keep_best`
             self.start = (score, it, _snapshot(self.model, self.rates))
@@ -653,6 +668,18 @@ class _Selection:
                 self.checkpoints.append(snapshot)
             if better:
                 self.best = (score, it, snapshot)
+
+    def score(self, it: int | None) -> float:
+        """The current weights' validation score; `it` None: not a check of the curve."""
+        groups = [
+            personalized_validation(self.model, tasks, self.config, self.rates, self.share)
+            for tasks in (self.validation, self.later)
+            if tasks
+        ]
+        if self.later and it is not None:
+            held_out = groups[0] if self.validation else None
+            self.history["validation_groups"].append((it, held_out, groups[-1]))
+        return float(np.mean(groups))
 
     def keep_best(self) -> None:
         start, margin = self.start, self.config.start_margin
@@ -667,7 +694,7 @@ class _Selection:
         mean = {k: torch.stack([s[k] for s in self.checkpoints]).mean(0) for k in self.best[2]}
         _restore(self.model, self.rates, mean)
         c = self.config
-        score = personalized_validation(self.model, self.validation, c, self.rates, self.share)
+        score = self.score(None)
         self.history["validation_average"] = score
         if c.checkpoint_average == "always" or score < self.best[0]:
             self.history["best_iteration"] = "average"
@@ -813,17 +840,22 @@ def train_network(
     train_ids, val_ids = split_validation_drivers(
         names, share=config.meta_validation_share, seed=seed
     )
-    events = [e for d in train_ids for e in drivers[d]]  # the real ones
-    standing = standing_share({d: drivers[d] for d in train_ids})
+    # their latest events held back for selection (`validation_events_share`; none at 0)
+    real, held = hold_back_latest(
+        {d: drivers[d] for d in train_ids}, share=config.validation_events_share
+    )
+    events = [e for evs in real.values() for e in evs]  # the real ones
+    standing = standing_share(real)
     if kind == "lstm_idm" and config.standstill_auto and standing < STANDSTILL_AUTO_SHARE:
         config = replace(config, adapt=replace(config.adapt, standstill_start=True))
     synthetic = synthetic_drivers(config, events, seed=seed)
-    train = {d: drivers[d] for d in train_ids} | synthetic
+    train = real | synthetic
     pool = Batch.from_events(events)
     info: dict[str, Any] = {
         "meta_train_drivers": train_ids,
         "meta_validation_drivers": val_ids,
         "synthetic_drivers": sorted(synthetic),
+        "validation_events_held": sum(len(evs) for evs in held.values()),
         "standing_drivers_share": standing,
         "standstill_start": config.adapt.standstill_start,
     }
@@ -863,6 +895,7 @@ def train_network(
     pretrained = {n: p.detach().clone() for n, p in model.named_parameters()}
     tasks = make_tasks(train, model.config, config.adapt)
     validation = make_tasks({d: drivers[d] for d in val_ids}, model.config, config.adapt)
+    later = held_back_tasks(real, held, model.config, config.adapt)
     rates = InnerRates(model, config.adapt) if config.adapt.learned_lr else None
     if rates is not None and model.config.lag_index >= 0:
         with torch.no_grad():
@@ -878,6 +911,7 @@ def train_network(
             label=f"MAML {kind}",
             rates=rates,
             validation=validation,
+            later=later,
             share=share,
         )
     elif share is not None and share.world > 1:
@@ -892,10 +926,12 @@ def train_network(
             label=f"MAML {kind}",
             rates=rates,
             validation=validation,
+            later=later,
         )
     info["meta_seconds"] = time.perf_counter() - t0
     info["meta_validation"] = history["validation"]
     info["meta_validation_average"] = history.get("validation_average")
+    info["meta_validation_groups"] = history.get("validation_groups")
     info["meta_best_iteration"] = history.get("best_iteration")
     info["meta_query_loss"] = history["query_loss"]
     info["seconds"] = time.perf_counter() - started
@@ -965,6 +1001,38 @@ def synthetic_drivers(
     events = generate(params=params, lags=lags, events_per_driver=config.synthetic_events,
                       seconds=samples * dt, dt=dt, seed=seed + 104_729, prefix="synth")  # fmt: skip
     return group_by_driver(events)
+
+
+def hold_back_latest(
+    drivers: dict[str, list[Event]], *, share: float
+) -> tuple[dict[str, list[Event]], dict[str, list[Event]]]:
+    """Each driver's latest `share` of events set aside, where that leaves it three or more;
+    (kept, held back), in the drivers' own chronological order."""
+    kept, held = {}, {}
+    for d, evs in drivers.items():
+        n = round(len(evs) * share)
+        if n >= 1 and len(evs) - n >= 3:
+            kept[d], held[d] = evs[:-n], evs[-n:]
+        else:
+            kept[d] = evs
+    return kept, held
+
+
+def held_back_tasks(
+    kept: dict[str, list[Event]],
+    held: dict[str, list[Event]],
+    model: ModelConfig,
+    adapt_config: AdaptConfig,
+) -> list[Task]:
+    """Validation tasks of seen drivers: adapted on the support they train with, scored on
+    their held-back later events."""
+    tasks = []
+    for driver_id, later in held.items():
+        support, _ = split_support_query(kept[driver_id])
+        batch = adaptation_batch(support, model, adapt_config)
+        if batch is not None:
+            tasks.append(Task(driver_id, support, batch, Batch.from_events(later)))
+    return tasks
 
 
 def split_validation_drivers(
