@@ -784,6 +784,9 @@ class TrainedNetwork:
             "standing_drivers_share": info.get("standing_drivers_share"),
             "meta_validation": info["meta_validation"],
             "meta_validation_average": info["meta_validation_average"],
+            # with held-back events: (step, held-out vehicles, held-back events) per check
+            "meta_validation_groups": info.get("meta_validation_groups"),
+            "validation_events_held": info.get("validation_events_held"),
             "meta_best_iteration": info["meta_best_iteration"],
             "inner_rates": (
                 {n: r.flatten().tolist() for n, r in inner_lrs.items()} if inner_lrs else None

@@ -1,0 +1,88 @@
+"""validation_events_share: meta-train drivers' latest events held back for model selection."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+import torch
+
+import trainer.training as training
+from metafollower.events import group_by_driver
+from metafollower.synthetic import generate
+from trainer.training import (
+    InnerRates,
+    TrainConfig,
+    _Selection,
+    build_model,
+    hold_back_latest,
+    make_tasks,
+    train_network,
+)
+
+
+def test_the_latest_share_is_held_back_where_enough_is_left() -> None:
+    drivers = group_by_driver(generate(drivers=2, events_per_driver=10, seed=1, seconds=4.0))
+    a, b = sorted(drivers)
+    drivers[b] = drivers[b][:3]  # one held back would leave two: kept whole
+    kept, held = hold_back_latest(drivers, share=0.2)
+    assert kept[a] == drivers[a][:8] and held[a] == drivers[a][8:]
+    assert kept[b] == drivers[b] and b not in held
+    assert hold_back_latest(drivers, share=0.0) == (drivers, {})
+
+
+def test_validation_events_share_is_below_a_half() -> None:
+    with pytest.raises(ValueError, match="validation_events_share"):
+        TrainConfig(validation_events_share=0.5)
+
+
+def test_each_group_carries_half_of_a_checks_score(monkeypatch) -> None:
+    """Vehicles alone would keep step 2; the held-back events move the pick to step 4."""
+    torch.set_num_threads(1)
+    drivers = group_by_driver(generate(drivers=4, events_per_driver=6, seed=3, seconds=6.0))
+    config = TrainConfig(hidden=8, meta_iters=4, eval_every=2)
+    events = [e for evs in drivers.values() for e in evs]
+    model = build_model("lstm_idm", events, config, init_idm=None, seed=0)
+    tasks = make_tasks(drivers, model.config, config.adapt)
+    vehicles, later = tasks[:2], tasks[2:]
+    scores = {id(vehicles): iter([10.0, 9.0, 12.0]), id(later): iter([5.0, 6.0, 2.0])}
+    monkeypatch.setattr(training, "personalized_validation", lambda m, t, *a: next(scores[id(t)]))
+    rates = InnerRates(model, config.adapt)
+    selection = _Selection(model, rates, vehicles, config, later=later)
+    for it in (0, 2, 4):
+        selection.check(it)
+    selection.keep_best()
+    history = selection.history
+    assert history["validation"] == [(0, 7.5), (2, 7.5), (4, 7.0)]
+    assert history["validation_groups"] == [(0, 10.0, 5.0), (2, 9.0, 6.0), (4, 12.0, 2.0)]
+    assert history["best_iteration"] == 4
+
+
+def test_training_never_sees_the_held_back_events(synthetic_events, monkeypatch) -> None:
+    drivers = group_by_driver(synthetic_events)  # 6 drivers of 12 events
+    config = replace(
+        TrainConfig(),
+        hidden=8,
+        pretrain_iters=2,
+        meta_iters=2,
+        eval_every=1,
+        synthetic_drivers=0,
+        validation_events_share=0.25,
+    )
+    seen: dict[str, int] = {}
+    pretrain = training.pretrain_with_driver_biases
+
+    def recording(model, batches, *args, **kwargs):
+        seen.update({d: b.shape[0] for d, b in batches.items()})
+        return pretrain(model, batches, *args, **kwargs)
+
+    monkeypatch.setattr(training, "pretrain_with_driver_biases", recording)
+    trained = train_network("lstm_idm", drivers, config, seed=0)
+    info = trained.info
+    assert sorted(seen) == info["meta_train_drivers"]
+    assert all(n == 9 for n in seen.values())  # 12 less the latest 3
+    assert info["validation_events_held"] == 3 * len(seen)
+    groups = info["meta_validation_groups"]
+    assert [g[0] for g in groups] == [0, 1, 2]
+    for (_, score), (_, vehicles, later) in zip(info["meta_validation"], groups, strict=True):
+        assert score == pytest.approx((vehicles + later) / 2)
