@@ -31,16 +31,24 @@ def test_the_latest_share_is_held_back_where_enough_is_left() -> None:
     assert hold_back_latest(drivers, share=0.0) == (drivers, {})
 
 
-def test_validation_events_share_is_below_a_half() -> None:
+def test_share_and_weight_are_checked() -> None:
     with pytest.raises(ValueError, match="validation_events_share"):
         TrainConfig(validation_events_share=0.5)
+    with pytest.raises(ValueError, match="validation_events_weight"):
+        TrainConfig(validation_events_weight=1.5)
 
 
-def test_each_group_carries_half_of_a_checks_score(monkeypatch) -> None:
-    """Vehicles alone would keep step 2; the held-back events move the pick to step 4."""
+@pytest.mark.parametrize(
+    ("weight", "combined", "kept"),
+    [(0.5, [7.5, 7.5, 7.0], 4), (0.0, [10.0, 9.0, 12.0], 2), (1.0, [5.0, 6.0, 2.0], 4)],
+)
+def test_the_weight_splits_a_checks_score(
+    monkeypatch, weight: float, combined: list[float], kept: int
+) -> None:
+    """Vehicles alone keep step 2; weighed in, the held-back events move the pick to step 4."""
     torch.set_num_threads(1)
     drivers = group_by_driver(generate(drivers=4, events_per_driver=6, seed=3, seconds=6.0))
-    config = TrainConfig(hidden=8, meta_iters=4, eval_every=2)
+    config = TrainConfig(hidden=8, meta_iters=4, eval_every=2, validation_events_weight=weight)
     events = [e for evs in drivers.values() for e in evs]
     model = build_model("lstm_idm", events, config, init_idm=None, seed=0)
     tasks = make_tasks(drivers, model.config, config.adapt)
@@ -53,9 +61,9 @@ def test_each_group_carries_half_of_a_checks_score(monkeypatch) -> None:
         selection.check(it)
     selection.keep_best()
     history = selection.history
-    assert history["validation"] == [(0, 7.5), (2, 7.5), (4, 7.0)]
+    assert history["validation"] == list(zip((0, 2, 4), combined, strict=True))
     assert history["validation_groups"] == [(0, 10.0, 5.0), (2, 9.0, 6.0), (4, 12.0, 2.0)]
-    assert history["best_iteration"] == 4
+    assert history["best_iteration"] == kept
 
 
 def test_training_never_sees_the_held_back_events(synthetic_events, monkeypatch) -> None:

@@ -84,6 +84,11 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         "scores them beside the held-out vehicles (0)",
     )
     g.add_argument(
+        "--validation-events-weight",
+        type=float,
+        help="the held-back events' part of a check's score (0.5; 0: recorded, not counted)",
+    )
+    g.add_argument(
         "--learned-lr",
         action=argparse.BooleanOptionalAction,
         help="Meta-SGD per-weight inner rates (on)",
@@ -187,6 +192,7 @@ def _train_config(args: argparse.Namespace, base):
         "select_with_choice": args.select_with_choice,
         "start_margin": args.start_margin,
         "validation_events_share": args.validation_events_share,
+        "validation_events_weight": args.validation_events_weight,
     }
     config = replace(base, adapt=adapt, **{k: v for k, v in over.items() if v is not None})
     assert isinstance(adapt, AdaptConfig)

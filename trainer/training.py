@@ -149,8 +149,10 @@ class TrainConfig:
     # More evidence for model selection: from every real meta-train driver this share of its
     # events, its latest, is held back from pre-training and MAML. Meta-validation then also
     # personalises each such driver on its own support and scores these later events; the
-    # held-out vehicles and these events each carry half of a check's score (0: vehicles only).
+    # held-out vehicles and these events share a check's score (0: vehicles only).
     validation_events_share: float = 0.0
+    # the held-back events' part of that score (0: scored and recorded, but not counted)
+    validation_events_weight: float = 0.5
     finetune_steps: int = 20  # baselines: Adam steps on the support events
     finetune_lr: float = 1e-3
     scratch_iters: int = 150  # "LSTM, no pre-train": Adam steps from a random init
@@ -171,6 +173,8 @@ class TrainConfig:
             raise ValueError("start_margin is a share in [0, 1)")
         if not 0 <= self.validation_events_share < 0.5:
             raise ValueError("validation_events_share is a share in [0, 0.5)")
+        if not 0 <= self.validation_events_weight <= 1:
+            raise ValueError("validation_events_weight is a weight in [0, 1]")
         if self.lag_rate_scale != 1.0 and not (self.learned_lag and self.adapt.learned_lr):
             raise ValueError("lag_rate_scale scales a learned lag's learned inner rate")
 
@@ -624,8 +628,8 @@ def _outer_optimizer(
 class _Selection:
     """Model selection of the outer loop: the personalised query error of the validation
     drivers every `eval_every` steps (and at the start and the end); the best step is kept.
-    With `later` tasks (meta-train drivers' held-back events) a check's score is the mean of
-    the two groups' means."""
+    With `later` tasks (meta-train drivers' held-back events) a check's score weighs the two
+    groups' means by `validation_events_weight`."""
 
     def __init__(
         self,
@@ -671,15 +675,20 @@ class _Selection:
 
     def score(self, it: int | None) -> float:
         """The current weights' validation score; `it` None: not a check of the curve."""
-        groups = [
-            personalized_validation(self.model, tasks, self.config, self.rates, self.share)
+        c = self.config
+        vehicles, later = (
+            personalized_validation(self.model, tasks, c, self.rates, self.share) if tasks else None
             for tasks in (self.validation, self.later)
-            if tasks
-        ]
-        if self.later and it is not None:
-            held_out = groups[0] if self.validation else None
-            self.history["validation_groups"].append((it, held_out, groups[-1]))
-        return float(np.mean(groups))
+        )
+        if later is None:
+            assert vehicles is not None
+            return vehicles
+        if it is not None:
+            self.history["validation_groups"].append((it, vehicles, later))
+        if vehicles is None:
+            return later
+        w = c.validation_events_weight
+        return (1 - w) * vehicles + w * later
 
     def keep_best(self) -> None:
         start, margin = self.start, self.config.start_margin
