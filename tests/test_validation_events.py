@@ -94,3 +94,14 @@ def test_training_never_sees_the_held_back_events(synthetic_events, monkeypatch)
     assert [g[0] for g in groups] == [0, 1, 2]
     for (_, score), (_, vehicles, later) in zip(info["meta_validation"], groups, strict=True):
         assert score == pytest.approx((vehicles + later) / 2)
+
+
+def test_the_selection_flags_reach_the_config() -> None:
+    from trainer.cli import _train_config, build_parser
+
+    base = ["train", "--events", "e.csv", "--out", "o"]
+    flags = "--meta-validation-share 0.3 --validation-events-share 0.2 --validation-events-weight 0"
+    config = _train_config(build_parser().parse_args(base + flags.split()), TrainConfig())
+    assert config.meta_validation_share == 0.3
+    assert config.validation_events_share == 0.2 and config.validation_events_weight == 0.0
+    assert _train_config(build_parser().parse_args(base), TrainConfig()) == TrainConfig()

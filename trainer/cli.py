@@ -78,6 +78,11 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         "than this share (0)",
     )
     g.add_argument(
+        "--meta-validation-share",
+        type=float,
+        help="share of the drivers (whole vehicles) held out to pick the kept outer step (0.15)",
+    )
+    g.add_argument(
         "--validation-events-share",
         type=float,
         help="hold back this share of every meta-train driver's latest events; model selection "
@@ -191,6 +196,7 @@ def _train_config(args: argparse.Namespace, base):
         "standstill_auto": False if args.standstill_start is not None else None,
         "select_with_choice": args.select_with_choice,
         "start_margin": args.start_margin,
+        "meta_validation_share": args.meta_validation_share,
         "validation_events_share": args.validation_events_share,
         "validation_events_weight": args.validation_events_weight,
     }

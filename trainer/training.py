@@ -171,6 +171,8 @@ class TrainConfig:
             raise ValueError("lag_rate_scale must be positive")
         if not 0 <= self.start_margin < 1:
             raise ValueError("start_margin is a share in [0, 1)")
+        if not 0 <= self.meta_validation_share < 0.5:
+            raise ValueError("meta_validation_share is a share in [0, 0.5)")
         if not 0 <= self.validation_events_share < 0.5:
             raise ValueError("validation_events_share is a share in [0, 0.5)")
         if not 0 <= self.validation_events_weight <= 1:
