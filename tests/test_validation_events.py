@@ -101,7 +101,8 @@ def test_the_selection_flags_reach_the_config() -> None:
 
     base = ["train", "--events", "e.csv", "--out", "o"]
     flags = "--meta-validation-share 0.3 --validation-events-share 0.2 --validation-events-weight 0"
+    flags += " --checkpoint-average always"
     config = _train_config(build_parser().parse_args(base + flags.split()), TrainConfig())
-    assert config.meta_validation_share == 0.3
+    assert config.meta_validation_share == 0.3 and config.checkpoint_average == "always"
     assert config.validation_events_share == 0.2 and config.validation_events_weight == 0.0
     assert _train_config(build_parser().parse_args(base), TrainConfig()) == TrainConfig()

@@ -78,6 +78,12 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         "than this share (0)",
     )
     g.add_argument(
+        "--checkpoint-average",
+        choices=["off", "select", "always"],
+        help="keep the mean of the weights at the checks after the start: if it validates "
+        "better (select), or always (off)",
+    )
+    g.add_argument(
         "--meta-validation-share",
         type=float,
         help="share of the drivers (whole vehicles) held out to pick the kept outer step (0.15)",
@@ -196,6 +202,7 @@ def _train_config(args: argparse.Namespace, base):
         "standstill_auto": False if args.standstill_start is not None else None,
         "select_with_choice": args.select_with_choice,
         "start_margin": args.start_margin,
+        "checkpoint_average": args.checkpoint_average,
         "meta_validation_share": args.meta_validation_share,
         "validation_events_share": args.validation_events_share,
         "validation_events_weight": args.validation_events_weight,
