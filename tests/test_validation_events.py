@@ -106,3 +106,19 @@ def test_the_selection_flags_reach_the_config() -> None:
     assert config.meta_validation_share == 0.3 and config.checkpoint_average == "always"
     assert config.validation_events_share == 0.2 and config.validation_events_weight == 0.0
     assert _train_config(build_parser().parse_args(base), TrainConfig()) == TrainConfig()
+
+
+def test_the_report_gives_both_parts_of_the_curve() -> None:
+    from trainer.report import _meta_lines
+
+    def job(vehicles: list[float], later: list[float], kept: int) -> dict:
+        groups = [[it, v, w] for it, v, w in zip((0, 25), vehicles, later, strict=True)]
+        curve = [[it, (v + w) / 2] for it, v, w in groups]
+        return {"family": "lstm_idm", "meta_validation": curve, "meta_best_iteration": kept,
+                "meta_validation_groups": groups}  # fmt: skip
+
+    report = {"jobs": [job([10.0, 9.0], [5.0, 6.0], 25), job([12.0, 8.0], [7.0, 4.0], 25)]}
+    text = "\n".join(_meta_lines(report))
+    assert "- held-out vehicles: 0: 11.00, 25: 8.50" in text
+    assert "- held-back later events of meta-train drivers: 0: 6.00, 25: 5.00" in text
+    assert "`lstm_idm`: 0: 8.50, 25: 6.75" in text

@@ -202,11 +202,30 @@ def _meta_lines(report: dict[str, Any]) -> list[str]:
         lines += [
             f"`{family}`: " + ", ".join(f"{i}: {m}" for i, m in zip(its, med, strict=True)),
             "",
+            *_group_lines(jobs),
             f"Step kept per run: {', '.join(str(b) for b in best)} "
             f"({sum(1 for b in best if b == 0)} of {len(best)} kept the start).",
             "",
         ]
     return lines
+
+
+def _group_lines(jobs: list[dict[str, Any]]) -> list[str]:
+    """With meta-train drivers' events held back, the curve is a weighted score of two groups:
+    each group's own median curve."""
+    groups = [j["meta_validation_groups"] for j in jobs if j.get("meta_validation_groups")]
+    if not groups:
+        return []
+    lines = []
+    for label, k in (("held-out vehicles", 1), ("held-back later events of meta-train drivers", 2)):
+        by_step: dict[int, list[float]] = {}
+        for curve in groups:
+            for row in curve:
+                if row[k] is not None:
+                    by_step.setdefault(int(row[0]), []).append(float(row[k]))
+        cells = ", ".join(f"{i}: {_fmt(float(np.median(v)))}" for i, v in sorted(by_step.items()))
+        lines.append(f"- {label}: {cells}")
+    return ["Its two parts (`validation_events_share`), median over runs:", "", *lines, ""]
 
 
 def _bound_lines(report: dict[str, Any]) -> list[str]:
