@@ -80,8 +80,8 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--checkpoint-average",
         choices=["off", "select", "always"],
-        help="keep the mean of the weights at the checks after the start: if it validates "
-        "better (select), or always (off)",
+        help="the mean of the weights at the checks after the start, kept if it validates "
+        "better (select) or always (always); default off (round 34: not better)",
     )
     g.add_argument(
         "--meta-validation-share",

@@ -149,7 +149,8 @@ class TrainConfig:
     # More evidence for model selection: from every real meta-train driver this share of its
     # events, its latest, is held back from pre-training and MAML. Meta-validation then also
     # personalises each such driver on its own support and scores these later events; the
-    # held-out vehicles and these events share a check's score (0: vehicles only).
+    # held-out vehicles and these events share a check's score (0: vehicles only). Round 34:
+    # the events cost the training more than they buy selection (+3.5 % on the 5-fold); off.
     validation_events_share: float = 0.0
     # the held-back events' part of that score (0: scored and recorded, but not counted)
     validation_events_weight: float = 0.5
