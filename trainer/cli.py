@@ -84,6 +84,12 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         "better (select) or always (always); default off (round 34: not better)",
     )
     g.add_argument(
+        "--outer-loops",
+        type=int,
+        help="outer loops from the one pre-trained network, each with its own draws and "
+        "selection; their kept weights averaged (1)",
+    )
+    g.add_argument(
         "--meta-validation-share",
         type=float,
         help="share of the drivers (whole vehicles) held out to pick the kept outer step (0.15)",
@@ -203,6 +209,7 @@ def _train_config(args: argparse.Namespace, base):
         "select_with_choice": args.select_with_choice,
         "start_margin": args.start_margin,
         "checkpoint_average": args.checkpoint_average,
+        "outer_loops": args.outer_loops,
         "meta_validation_share": args.meta_validation_share,
         "validation_events_share": args.validation_events_share,
         "validation_events_weight": args.validation_events_weight,
@@ -444,7 +451,9 @@ def cmd_train(args: argparse.Namespace) -> None:
         on = "on" if info["standstill_start"] else "off"
         stand = f"{info['standing_drivers_share']:.0%} of the meta-train drivers stand 2 s"
         print(f"standstill start: {on} ({stand})")
-    final = dict(info["meta_validation"]).get(info["meta_best_iteration"])
+    final = info.get("meta_validation_soup") or dict(info["meta_validation"]).get(
+        info["meta_best_iteration"]
+    )
     training = trained.training_record(
         seed=args.seed,
         seconds=time.perf_counter() - started,

@@ -203,8 +203,39 @@ def _meta_lines(report: dict[str, Any]) -> list[str]:
             f"`{family}`: " + ", ".join(f"{i}: {m}" for i, m in zip(its, med, strict=True)),
             "",
             *_group_lines(jobs),
+            *_soup_lines(jobs),
             f"Step kept per run: {', '.join(str(b) for b in best)} "
             f"({sum(1 for b in best if b == 0)} of {len(best)} kept the start).",
+            "",
+        ]
+    return lines
+
+
+def _soup_lines(jobs: list[dict[str, Any]]) -> list[str]:
+    """With several outer loops: the step each loop kept and what the mean of them scores."""
+    runs = [j for j in jobs if j.get("outer_loops")]
+    if not runs:
+        return []
+    kept = "; ".join(
+        ", ".join(str(loop["best_iteration"]) for loop in j["outer_loops"]) for j in runs
+    )
+    pairs = [
+        (dict(map(tuple, loop["validation"]))[loop["best_iteration"]], j["meta_validation_soup"])
+        for j in runs
+        if j.get("meta_validation_soup") is not None
+        and (loop := j["outer_loops"][0])["best_iteration"] is not None
+    ]
+    lines = [
+        f"{len(runs[0]['outer_loops'])} outer loops per run (`outer_loops`), their weights "
+        f"averaged; steps kept per loop: {kept}.",
+        "",
+    ]
+    if pairs:
+        first, soup = (float(np.median(v)) for v in zip(*pairs, strict=True))
+        better = sum(1 for a, b in pairs if b < a)
+        lines += [
+            f"Meta-validation, median over runs: the first loop's kept check {_fmt(first)}, "
+            f"the mean of the loops {_fmt(soup)} (lower in {better} of {len(pairs)} runs).",
             "",
         ]
     return lines

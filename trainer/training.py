@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from functools import partial
 from pathlib import Path
@@ -78,6 +78,11 @@ class TrainConfig:
     # after the start, a variance cut along one outer trajectory. "select": kept where it
     # scores better on the validation drivers than the best single check; "always": kept.
     checkpoint_average: Literal["off", "select", "always"] = "off"
+    # Outer loops from the one pre-trained network, each with its own draws of drivers and
+    # query samples and its own selection; their kept weights (and log rates) are averaged
+    # (1: the single loop). A variance cut across loops where checkpoint averaging cuts it
+    # along one; it costs this many outer loops, not pre-trainings.
+    outer_loops: int = 1
     meta_validation_share: float = 0.15  # drivers held out to pick the best MAML step
     rate_lr: float = 2e-2  # Meta-SGD: Adam rate of the log inner rates
     outer_clip: float = 10.0
@@ -172,6 +177,8 @@ class TrainConfig:
             raise ValueError("lag_rate_scale must be positive")
         if not 0 <= self.start_margin < 1:
             raise ValueError("start_margin is a share in [0, 1)")
+        if self.outer_loops < 1:
+            raise ValueError("outer_loops counts outer loops, at least 1")
         if not 0 <= self.meta_validation_share < 0.5:
             raise ValueError("meta_validation_share is a share in [0, 0.5)")
         if not 0 <= self.validation_events_share < 0.5:
@@ -800,11 +807,19 @@ class TrainedNetwork:
             "meta_validation_groups": info.get("meta_validation_groups"),
             "validation_events_held": info.get("validation_events_held"),
             "meta_best_iteration": info["meta_best_iteration"],
+            # with `outer_loops` > 1: each loop's seed, curve and kept step, the mean's score
+            "outer_loops": info.get("outer_loops"),
+            "meta_validation_soup": info.get("meta_validation_soup"),
             "inner_rates": (
                 {n: r.flatten().tolist() for n, r in inner_lrs.items()} if inner_lrs else None
             ),
             # the rates (and weights) are the start's unless an outer step after 0 was kept
-            "meta_trained": info["meta_best_iteration"] not in (None, 0),
+            "meta_trained": any(
+                b not in (None, 0)
+                for b in [info["meta_best_iteration"]]
+                + [loop["best_iteration"] for loop in info.get("outer_loops") or []]
+                if b != "soup"
+            ),
             "meta_seconds": info["meta_seconds"],
             **extra,
         }
@@ -916,41 +931,83 @@ def train_network(
         with torch.no_grad():
             rates.log_rates["b_head"][model.config.lag_index] += math.log(config.lag_rate_scale)
     t0 = time.perf_counter()
-    if config.first_order:
-        history = meta_train_first_order(
-            model,
-            tasks,
-            config,
-            seed=seed,
-            progress=progress,
-            label=f"MAML {kind}",
-            rates=rates,
-            validation=validation,
-            later=later,
-            share=share,
-        )
-    elif share is not None and share.world > 1:
-        raise ValueError("distributed meta-training runs the first-order outer loop only")
-    else:
-        history = meta_train(
-            model,
-            tasks,
-            config,
-            seed=seed,
-            progress=progress,
-            label=f"MAML {kind}",
-            rates=rates,
-            validation=validation,
-            later=later,
-        )
+    run = partial(_outer_loop, kind, model, tasks, config, rates=rates, progress=progress)
+    run = partial(run, validation=validation, later=later, share=share)
+    start = _snapshot(model, rates)
+    history = run(seed=seed)
+    if config.outer_loops > 1:
+        history = _soup(run, model, rates, start=start, first=history, seed=seed, config=config)
+        if validation:
+            score = personalized_validation(model, validation, config, rates, share)
+            history["validation_soup"] = score
     info["meta_seconds"] = time.perf_counter() - t0
     info["meta_validation"] = history["validation"]
     info["meta_validation_average"] = history.get("validation_average")
     info["meta_validation_groups"] = history.get("validation_groups")
     info["meta_best_iteration"] = history.get("best_iteration")
+    info["outer_loops"] = history.get("outer_loops")  # with several: each loop's curve
+    info["meta_validation_soup"] = history.get("validation_soup")
     info["meta_query_loss"] = history["query_loss"]
     info["seconds"] = time.perf_counter() - started
     return TrainedNetwork(model, config, rates, pretrained, pooled_idm, info)
+
+
+def _outer_loop(
+    kind: ModelKind,
+    model: CarFollower,
+    tasks: Sequence[Task],
+    config: TrainConfig,
+    *,
+    seed: int,
+    rates: InnerRates | None,
+    progress: bool,
+    validation: Sequence[Task],
+    later: Sequence[Task],
+    share: TaskShare | None,
+) -> dict[str, Any]:
+    """One outer loop with its selection: first order on the compiled loop, or second order."""
+    common: dict[str, Any] = dict(seed=seed, progress=progress, label=f"MAML {kind}", rates=rates)
+    common.update(validation=validation, later=later)
+    if config.first_order:
+        return meta_train_first_order(model, tasks, config, share=share, **common)
+    if share is not None and share.world > 1:
+        raise ValueError("distributed meta-training runs the first-order outer loop only")
+    return meta_train(model, tasks, config, **common)
+
+
+# loop k > 0 of `outer_loops` draws with seed + k · this (loop 0 is the single loop's draw)
+OUTER_LOOP_SEED_STRIDE = 1000
+
+
+def _soup(
+    run: Callable[..., dict[str, Any]],
+    model: CarFollower,
+    rates: InnerRates | None,
+    *,
+    start: dict[str, torch.Tensor],
+    first: dict[str, Any],
+    seed: int,
+    config: TrainConfig,
+) -> dict[str, Any]:
+    """The further outer loops, each from the pre-trained `start`, then the mean of all the
+    loops' kept weights and log rates; the model ends at that mean."""
+    kept, loops = [_snapshot(model, rates)], [first]
+    for k in range(1, config.outer_loops):
+        _restore(model, rates, start)
+        loops.append(run(seed=seed + k * OUTER_LOOP_SEED_STRIDE))
+        kept.append(_snapshot(model, rates))
+    _restore(model, rates, {n: torch.stack([s[n] for s in kept]).mean(0) for n in start})
+    history = dict(first)
+    history["best_iteration"] = "soup"
+    history["outer_loops"] = [
+        {
+            "seed": seed + k * OUTER_LOOP_SEED_STRIDE,
+            "validation": h["validation"],
+            "best_iteration": h.get("best_iteration"),
+        }
+        for k, h in enumerate(loops)
+    ]
+    return history
 
 
 # below this share of standing meta-train drivers `standstill_auto` switches the start on;
