@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from dataclasses import replace
 
 import pytest
@@ -93,3 +94,31 @@ def test_the_report_gives_each_loops_step_and_the_means_score() -> None:
     # kept checks 9 and 7 (median 8), the means 8.5 and 7.5 (median 8); one run lower
     assert "the first loop's kept check 8.00, the mean of the loops 8.00 (lower in 1 of 2" in text
     assert "0 of 2 kept the start" in text
+
+
+def test_selection_vehicles_counts_the_runs_whose_start_validated_best(tmp_path, capsys) -> None:
+    from bench.selection_vehicles import main
+
+    def job(vehicles: list[str], curve: list[float], kept: int | str) -> dict:
+        drivers = [f"{v}@ACC-S" for v in vehicles] + [f"{vehicles[0]}@human"]
+        return {"family": "lstm_idm", "meta_best_iteration": kept,
+                "meta_validation_drivers": drivers,
+                "meta_validation": [[25 * i, v] for i, v in enumerate(curve)]}  # fmt: skip
+
+    report = {
+        "jobs": [
+            job(["A"], [8.0, 9.0, 8.5], 0),  # the start validates best
+            job(["A", "B"], [10.0, 9.0, 9.5], 25),  # the loop moved it by −10 %
+            job(["B"], [10.0, 8.0, 7.5], 50),
+            job(["B"], [10.0, 11.0], "average"),  # the checkpoint mean: left out
+            {"family": "lstm", "meta_validation": [[0, 1.0], [25, 2.0]]},
+        ]
+    }
+    path = tmp_path / "r.json"
+    path.write_text(json.dumps(report))
+    main([str(path)])
+    out = capsys.readouterr().out
+    assert "3 selecting runs from 1 reports" in out
+    assert "| A | 2 | 1 | -1.9 % |" in out  # median of +6.25 % and −10 %
+    assert "| B | 2 | 0 | -17.5 % |" in out  # median of −10 % and −25 %
+    assert "| A | 1 | 1 |" in out and "| A + B | 1 | 0 |" in out
