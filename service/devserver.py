@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -23,10 +24,13 @@ def free_port() -> int:
 
 
 @contextmanager
-def running_server(env: dict[str, str], *, ready_s: float = 60.0) -> Iterator[tuple[str, int]]:
+def running_server(
+    env: dict[str, str], *, ready_s: float = 60.0, kill_after_grace: bool = True
+) -> Iterator[tuple[str, int]]:
     """`uvicorn service.main:app` on a free loopback port, as the README starts it.
 
-    Yields (base URL, pid) once /readyz answers 200; stops the server afterwards.
+    Yields (base URL, pid) once /readyz answers 200; stops the server afterwards. With
+    `kill_after_grace` False, a server still running 30 s after SIGTERM is an error.
     """
     port = free_port()
     cmd = [
@@ -56,5 +60,21 @@ def running_server(env: dict[str, str], *, ready_s: float = 60.0) -> Iterator[tu
             time.sleep(0.1)
         yield url, proc.pid
     finally:
-        proc.terminate()
-        proc.wait(timeout=30)
+        stop(proc, kill_after_grace=kill_after_grace)
+
+
+def stop(
+    proc: subprocess.Popen[bytes], *, grace_s: float = 30.0, kill_after_grace: bool = True
+) -> None:
+    """SIGTERM, then SIGKILL if the server is still draining after `grace_s` (a loaded CI
+    machine once took longer than 30 s; cleanup must not fail the test it serves)."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=grace_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=grace_s)
+        if not kill_after_grace:
+            raise
+        message = f"server {proc.pid} still up {grace_s:.0f} s after SIGTERM; killed"
+        warnings.warn(message, stacklevel=2)
