@@ -122,3 +122,26 @@ def test_the_report_gives_both_parts_of_the_curve() -> None:
     assert "- held-out vehicles: 0: 11.00, 25: 8.50" in text
     assert "- held-back later events of meta-train drivers: 0: 6.00, 25: 5.00" in text
     assert "`lstm_idm`: 0: 8.50, 25: 6.75" in text
+
+
+def test_without_meta_validation_the_last_step_is_kept_and_recorded(synthetic_events) -> None:
+    drivers = group_by_driver(synthetic_events)
+    config = replace(
+        TrainConfig(), hidden=8, pretrain_iters=2, meta_iters=3, synthetic_drivers=0,
+        meta_validation_share=0.0,
+    )  # fmt: skip
+    trained = train_network("lstm_idm", drivers, config, seed=0)
+    info = trained.info
+    assert info["meta_validation_drivers"] == [] and info["meta_validation"] == []
+    assert len(info["meta_train_drivers"]) == len(drivers)
+    assert info["meta_best_iteration"] == 3
+    assert trained.training_record(seed=0)["meta_trained"] is True
+    moved = [not torch.equal(p, trained.pretrained[n]) for n, p in trained.model.named_parameters()]
+    assert any(moved)  # the outer loop's last weights, not the pre-trained ones
+
+
+def test_eval_every_reaches_the_config() -> None:
+    from trainer.cli import _train_config, build_parser
+
+    args = ["evaluate", "--events", "e.csv", "--out", "o", "--eval-every", "1000"]
+    assert _train_config(build_parser().parse_args(args), TrainConfig()).eval_every == 1000

@@ -37,6 +37,12 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--pretrain-iters", type=int, help="pre-training Adam steps")
     g.add_argument("--meta-iters", type=int, help="MAML outer steps")
     g.add_argument("--meta-batch", type=int, help="drivers per MAML outer step")
+    g.add_argument(
+        "--eval-every",
+        type=int,
+        help="outer steps between meta-validation checks (25; the start and the last step are "
+        "always checked)",
+    )
     g.add_argument("--inner-steps", type=int, help="K, inner SGD steps (also used by the service)")
     g.add_argument("--inner-lr", type=float, help="α, inner SGD rate")
     g.add_argument(
@@ -192,6 +198,7 @@ def _train_config(args: argparse.Namespace, base):
         "history": args.history,
         "pretrain_iters": args.pretrain_iters,
         "meta_iters": args.meta_iters,
+        "eval_every": args.eval_every,
         "meta_batch": args.meta_batch,
         "first_order": args.first_order,
         "scratch_iters": args.scratch_iters,

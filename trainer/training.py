@@ -704,7 +704,8 @@ class _Selection:
         start, margin = self.start, self.config.start_margin
         if start is not None and (self.best is None or start[0] < (1 - margin) * self.best[0]):
             self.best = start
-        if self.best is None:
+        if self.best is None:  # no meta-validation: the weights are the last step's
+            self.history["best_iteration"] = self.config.meta_iters
             return
         _restore(self.model, self.rates, self.best[2])
         self.history["best_iteration"] = self.best[1]
