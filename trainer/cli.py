@@ -96,6 +96,12 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         "selection; their kept weights averaged (1)",
     )
     g.add_argument(
+        "--refit",
+        action=argparse.BooleanOptionalAction,
+        help="meta-validation picks the outer step, then a second run trains on every driver, "
+        "the held-out ones too, and stops there (off; about twice the outer loop's time)",
+    )
+    g.add_argument(
         "--meta-validation-share",
         type=float,
         help="share of the drivers (whole vehicles) held out to pick the kept outer step (0.15)",
@@ -217,6 +223,7 @@ def _train_config(args: argparse.Namespace, base):
         "start_margin": args.start_margin,
         "checkpoint_average": args.checkpoint_average,
         "outer_loops": args.outer_loops,
+        "refit": args.refit,
         "meta_validation_share": args.meta_validation_share,
         "validation_events_share": args.validation_events_share,
         "validation_events_weight": args.validation_events_weight,
@@ -454,10 +461,14 @@ def cmd_train(args: argparse.Namespace) -> None:
     print(f"pooled IDM: {trained.pooled_idm}; pre-trained: {info['pretrain_final_loss']:.2f} m²")
     curve = ", ".join(f"{it}: {v:.2f}" for it, v in info["meta_validation"])
     print(f"meta-validation (outer step: m²): {curve}; kept step {info['meta_best_iteration']}")
+    if refit := info.get("refit"):
+        chose = ", ".join(f"{it}: {v:.2f}" for it, v in refit["validation"])
+        print(f"refit: the selecting run's meta-validation {chose}; stopped at its step")
     if "standing_drivers_share" in info:
         on = "on" if info["standstill_start"] else "off"
         stand = f"{info['standing_drivers_share']:.0%} of the meta-train drivers stand 2 s"
         print(f"standstill start: {on} ({stand})")
+    # with `refit` the kept weights trained on the held-out drivers too: no validation score
     final = info.get("meta_validation_soup") or dict(info["meta_validation"]).get(
         info["meta_best_iteration"]
     )

@@ -187,7 +187,7 @@ def _meta_lines(report: dict[str, Any]) -> list[str]:
     lines: list[str] = []
     for family in ("lstm_idm", "lstm"):
         jobs = _jobs(report, family)
-        curves = [dict(map(tuple, j["meta_validation"])) for j in jobs if j.get("meta_validation")]
+        curves = [dict(map(tuple, c)) for j in jobs if (c := _selecting_curve(j))]
         if not curves:
             continue
         its = sorted({int(i) for c in curves for i in c})
@@ -204,11 +204,28 @@ def _meta_lines(report: dict[str, Any]) -> list[str]:
             "",
             *_group_lines(jobs),
             *_soup_lines(jobs),
+            *_refit_lines(jobs),
             f"Step kept per run: {', '.join(str(b) for b in best)} "
             f"({sum(1 for b in best if b == 0)} of {len(best)} kept the start).",
             "",
         ]
     return lines
+
+
+def _selecting_curve(job: dict[str, Any]) -> list[Any]:
+    """The validation curve that chose the kept step (with `refit`: the selecting run's)."""
+    return job.get("meta_validation") or (job.get("refit") or {}).get("validation") or []
+
+
+def _refit_lines(jobs: list[dict[str, Any]]) -> list[str]:
+    """With `refit`: the curve above is the selecting runs'; the kept weights are not."""
+    if not any(j.get("refit") for j in jobs):
+        return []
+    return [
+        "Refit (`refit`): the curve is that of each selecting run; a second run on every "
+        "meta-train driver, the held-out ones included, stopped at the step it kept.",
+        "",
+    ]
 
 
 def _soup_lines(jobs: list[dict[str, Any]]) -> list[str]:

@@ -84,6 +84,14 @@ class TrainConfig:
     # along one; it costs this many outer loops, not pre-trainings.
     outer_loops: int = 1
     meta_validation_share: float = 0.15  # drivers held out to pick the best MAML step
+    # Refit: meta-validation only chooses how many outer steps to take; a second run from
+    # scratch then trains on every meta-train driver, the held-out ones included, and stops
+    # at that step of the same schedule. Round 35: the held-out drivers are worth −3.4 % on
+    # the 5-fold when they train, selection's early stop 1–8 % on three shifts; this is both.
+    refit: bool = False
+    # stop the first-order outer loop after this many steps of its `meta_iters` schedule
+    # (None: all of them); the refit's second run sets it
+    meta_stop_at: int | None = None
     rate_lr: float = 2e-2  # Meta-SGD: Adam rate of the log inner rates
     outer_clip: float = 10.0
     # Settling: weight of the spacing error, over the tail of 120 s rollouts behind steady
@@ -181,6 +189,21 @@ class TrainConfig:
             raise ValueError("outer_loops counts outer loops, at least 1")
         if not 0 <= self.meta_validation_share < 0.5:
             raise ValueError("meta_validation_share is a share in [0, 0.5)")
+        if self.meta_stop_at is not None and not (
+            0 <= self.meta_stop_at <= self.meta_iters and self.first_order
+        ):
+            raise ValueError("meta_stop_at is a step of the first-order loop, 0 to meta_iters")
+        if self.refit and not (
+            self.meta_validation_share > 0
+            and self.first_order
+            and self.outer_loops == 1
+            and self.checkpoint_average == "off"
+            and self.validation_events_share == 0
+        ):
+            raise ValueError(
+                "refit chooses one step on held-out drivers (meta_validation_share > 0) of one "
+                "first-order loop, without checkpoint averaging or held-back events"
+            )
         if not 0 <= self.validation_events_share < 0.5:
             raise ValueError("validation_events_share is a share in [0, 0.5)")
         if not 0 <= self.validation_events_weight <= 1:
@@ -518,9 +541,10 @@ def meta_train_first_order(
     selection = _Selection(model, rates, validation, config, share, later=later)
     history = selection.history
     D = min(config.meta_batch, len(tasks))
-    for it in tqdm(range(config.meta_iters + 1), desc=label, disable=not progress, leave=False):
+    stop = config.meta_iters if config.meta_stop_at is None else config.meta_stop_at
+    for it in tqdm(range(stop + 1), desc=label, disable=not progress, leave=False):
         selection.check(it)
-        if it == config.meta_iters:
+        if it == stop:
             break
         params = {n: p.detach() for n, p in model.named_parameters()}
         lrs = {n: r.detach() for n, r in rates().items()} if rates is not None else None
@@ -705,7 +729,8 @@ class _Selection:
         if start is not None and (self.best is None or start[0] < (1 - margin) * self.best[0]):
             self.best = start
         if self.best is None:  # no meta-validation: the weights are the last step's
-            self.history["best_iteration"] = self.config.meta_iters
+            stop = self.config.meta_stop_at
+            self.history["best_iteration"] = self.config.meta_iters if stop is None else stop
             return
         _restore(self.model, self.rates, self.best[2])
         self.history["best_iteration"] = self.best[1]
@@ -811,6 +836,8 @@ class TrainedNetwork:
             # with `outer_loops` > 1: each loop's seed, curve and kept step, the mean's score
             "outer_loops": info.get("outer_loops"),
             "meta_validation_soup": info.get("meta_validation_soup"),
+            # with `refit`: the held-out drivers, curve and step that chose where to stop
+            "refit": info.get("refit"),
             "inner_rates": (
                 {n: r.flatten().tolist() for n, r in inner_lrs.items()} if inner_lrs else None
             ),
@@ -864,6 +891,8 @@ def train_network(
     """
     from trainer.calibrate import DEConfig, calibrate
 
+    if config.refit:
+        return _refit(kind, drivers, config, seed=seed, pooled_de=pooled_de, progress=progress)
     if kind == "lstm":
         config = replace(config, adapt=config.lstm_adapt)
     started = time.perf_counter()
@@ -951,6 +980,35 @@ def train_network(
     info["meta_query_loss"] = history["query_loss"]
     info["seconds"] = time.perf_counter() - started
     return TrainedNetwork(model, config, rates, pretrained, pooled_idm, info)
+
+
+def _refit(
+    kind: ModelKind,
+    drivers: dict[str, list[Event]],
+    config: TrainConfig,
+    *,
+    seed: int,
+    pooled_de: Any,
+    progress: bool,
+) -> TrainedNetwork:
+    """`refit`: a selecting run picks the outer step; a run on every driver stops there."""
+    started = time.perf_counter()
+    common: dict[str, Any] = dict(seed=seed, pooled_de=pooled_de, progress=progress)
+    probe = train_network(kind, drivers, replace(config, refit=False), **common)
+    step = probe.info["meta_best_iteration"]
+    assert isinstance(step, int)  # one loop, no checkpoint mean: a single check was kept
+    on_all = replace(config, refit=False, meta_validation_share=0.0, meta_stop_at=step)
+    trained = train_network(kind, drivers, on_all, **common)  # its config: as that run trained
+    info = trained.info
+    info["refit"] = {
+        "validation_drivers": probe.info["meta_validation_drivers"],
+        "validation": probe.info["meta_validation"],
+        "kept_step": step,
+        "probe_seconds": probe.info["seconds"],
+    }
+    info["meta_seconds"] += probe.info["meta_seconds"]
+    info["seconds"] = time.perf_counter() - started
+    return trained
 
 
 def _outer_loop(
