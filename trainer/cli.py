@@ -460,7 +460,12 @@ def cmd_train(args: argparse.Namespace) -> None:
     info = trained.info
     print(f"pooled IDM: {trained.pooled_idm}; pre-trained: {info['pretrain_final_loss']:.2f} m²")
     curve = ", ".join(f"{it}: {v:.2f}" for it, v in info["meta_validation"])
-    print(f"meta-validation (outer step: m²): {curve}; kept step {info['meta_best_iteration']}")
+    kept = info["meta_best_iteration"]
+    print(
+        f"meta-validation (outer step: m²): {curve}; kept step {kept}"
+        if curve
+        else f"kept step {kept} (no meta-validation)"
+    )
     if refit := info.get("refit"):
         chose = ", ".join(f"{it}: {v:.2f}" for it, v in refit["validation"])
         print(f"refit: the selecting run's meta-validation {chose}; stopped at its step")
