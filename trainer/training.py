@@ -86,8 +86,8 @@ class TrainConfig:
     meta_validation_share: float = 0.15  # drivers held out to pick the best MAML step
     # Refit: meta-validation only chooses how many outer steps to take; a second run from
     # scratch then trains on every meta-train driver, the held-out ones included, and stops
-    # at that step of the same schedule. Round 35: the held-out drivers are worth −3.4 % on
-    # the 5-fold when they train, selection's early stop 1–8 % on three shifts; this is both.
+    # at that step of the same schedule. Round 35: −2.3 % and −1.4 % on the 5-fold's two
+    # draws, but +8.2 % (human → ACC) and +5.8 % (≥ 8 → ≤ 6 m/s) on two shifts: off.
     refit: bool = False
     # stop the first-order outer loop after this many steps of its `meta_iters` schedule
     # (None: all of them); the refit's second run sets it
@@ -892,7 +892,9 @@ def train_network(
     from trainer.calibrate import DEConfig, calibrate
 
     if config.refit:
-        return _refit(kind, drivers, config, seed=seed, pooled_de=pooled_de, progress=progress)
+        return _refit(
+            kind, drivers, config, seed=seed, pooled_de=pooled_de, progress=progress, share=share
+        )
     if kind == "lstm":
         config = replace(config, adapt=config.lstm_adapt)
     started = time.perf_counter()
@@ -990,10 +992,11 @@ def _refit(
     seed: int,
     pooled_de: Any,
     progress: bool,
+    share: TaskShare | None,
 ) -> TrainedNetwork:
     """`refit`: a selecting run picks the outer step; a run on every driver stops there."""
     started = time.perf_counter()
-    common: dict[str, Any] = dict(seed=seed, pooled_de=pooled_de, progress=progress)
+    common: dict[str, Any] = dict(seed=seed, pooled_de=pooled_de, progress=progress, share=share)
     probe = train_network(kind, drivers, replace(config, refit=False), **common)
     step = probe.info["meta_best_iteration"]
     assert isinstance(step, int)  # one loop, no checkpoint mean: a single check was kept
