@@ -25,6 +25,7 @@ def small_config(**over) -> TrainConfig:
         {"refit": True, "checkpoint_average": "always"},
         {"meta_stop_at": 5, "meta_iters": 4},
         {"meta_stop_at": 2, "first_order": False},
+        {"refit_pretraining": "selecting"},  # without refit there is no second run
     ],
 )
 def test_refit_and_stop_are_checked(over) -> None:
@@ -76,3 +77,25 @@ def test_refit_trains_every_driver_and_stops_where_selection_kept(synthetic_even
     record = refit.training_record(seed=5)
     assert record["refit"]["kept_step"] == step
     assert record["meta_trained"] == (step != 0)
+
+
+def test_refit_can_keep_the_selecting_runs_pretraining(synthetic_events) -> None:
+    """`refit_pretraining="selecting"`: the second run pre-trains on nothing; it starts MAML
+    from the selecting run's pre-trained network, every driver a task."""
+    torch.set_num_threads(1)
+    drivers = group_by_driver(synthetic_events)
+    selecting = train_network("lstm_idm", drivers, small_config(), seed=5)
+    config = small_config(refit=True, refit_pretraining="selecting")
+    refit = train_network("lstm_idm", drivers, config, seed=5)
+    assert refit.info["refit"]["kept_step"] == selecting.info["meta_best_iteration"]
+    assert refit.info["meta_train_drivers"] == sorted(drivers)
+    assert refit.info["pretrain_seconds"] == 0.0 and refit.pooled_idm == selecting.pooled_idm
+    assert all(torch.equal(refit.pretrained[n], p) for n, p in selecting.pretrained.items())
+    on_all = train_network("lstm_idm", drivers, small_config(refit=True), seed=5)
+    assert any(not torch.equal(on_all.pretrained[n], p) for n, p in selecting.pretrained.items())
+    # two outer steps from that start move the weights; the start itself stays the selecting run's
+    stop = small_config(meta_validation_share=0.0, meta_stop_at=2)
+    moved = train_network("lstm_idm", drivers, stop, seed=5, pretrained_from=selecting)
+    assert moved.info["meta_best_iteration"] == 2
+    assert any(not torch.equal(p, moved.pretrained[n]) for n, p in moved.model.named_parameters())
+    assert all(torch.equal(moved.pretrained[n], p) for n, p in selecting.pretrained.items())

@@ -102,6 +102,12 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
         "the held-out ones too, and stops there (off; about twice the outer loop's time)",
     )
     g.add_argument(
+        "--refit-pretraining",
+        choices=["all", "selecting"],
+        help="with --refit, the second run pre-trains on every driver (all) or keeps the "
+        "selecting run's pre-trained network (selecting); default all",
+    )
+    g.add_argument(
         "--meta-validation-share",
         type=float,
         help="share of the drivers (whole vehicles) held out to pick the kept outer step (0.15)",
@@ -224,6 +230,7 @@ def _train_config(args: argparse.Namespace, base):
         "checkpoint_average": args.checkpoint_average,
         "outer_loops": args.outer_loops,
         "refit": args.refit,
+        "refit_pretraining": args.refit_pretraining,
         "meta_validation_share": args.meta_validation_share,
         "validation_events_share": args.validation_events_share,
         "validation_events_weight": args.validation_events_weight,

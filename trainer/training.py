@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -89,6 +90,9 @@ class TrainConfig:
     # at that step of the same schedule. Round 35: −2.3 % and −1.4 % on the 5-fold's two
     # draws, but +8.2 % (human → ACC) and +5.8 % (≥ 8 → ≤ 6 m/s) on two shifts: off.
     refit: bool = False
+    # what the refit's second run pre-trains on: "all" the drivers, or none, keeping the
+    # selecting run's pre-trained network ("selecting"; every driver then enters MAML only)
+    refit_pretraining: Literal["all", "selecting"] = "all"
     # stop the first-order outer loop after this many steps of its `meta_iters` schedule
     # (None: all of them); the refit's second run sets it
     meta_stop_at: int | None = None
@@ -204,6 +208,8 @@ class TrainConfig:
                 "refit chooses one step on held-out drivers (meta_validation_share > 0) of one "
                 "first-order loop, without checkpoint averaging or held-back events"
             )
+        if self.refit_pretraining != "all" and not self.refit:
+            raise ValueError("refit_pretraining is what the refit's second run pre-trains on")
         if not 0 <= self.validation_events_share < 0.5:
             raise ValueError("validation_events_share is a share in [0, 0.5)")
         if not 0 <= self.validation_events_weight <= 1:
@@ -881,6 +887,7 @@ def train_network(
     pooled_de: Any = None,
     progress: bool = False,
     share: TaskShare | None = None,
+    pretrained_from: TrainedNetwork | None = None,
 ) -> TrainedNetwork:
     """The one training recipe (train, evaluate and the bench run it).
 
@@ -888,6 +895,7 @@ def train_network(
     the IDM head starts from IDM calibrated on the pooled meta-train drivers; pre-training
     fits the pooled closed loop; MAML (first order on the compiled loop, or second order on
     torch) then learns the start, and the inner rates, that personalisation adapts from.
+    `pretrained_from`: skip pre-training and start MAML from that run's pre-trained network.
     """
     from trainer.calibrate import DEConfig, calibrate
 
@@ -921,6 +929,14 @@ def train_network(
         "standing_drivers_share": standing,
         "standstill_start": config.adapt.standstill_start,
     }
+    common: dict[str, Any] = dict(seed=seed, progress=progress, share=share, started=started)
+    if pretrained_from is not None:  # its pooled IDM, normalisation and pre-training
+        for key in ("pooled_idm_spacing_mse", "pretrain_final_loss"):
+            info[key] = pretrained_from.info.get(key)
+        info["pretrain_seconds"] = 0.0
+        model = _pretrained_copy(pretrained_from)
+        common.update(pooled_idm=pretrained_from.pooled_idm, info=info)
+        return _meta_train(kind, model, train, config, validation=[], later=[], **common)
     pooled_idm = None
     init = None
     if kind == "lstm_idm":
@@ -954,10 +970,39 @@ def train_network(
         )
     info["pretrain_seconds"] = time.perf_counter() - t0
     info["pretrain_final_loss"] = float(np.mean(losses[-20:])) if losses else None
-    pretrained = {n: p.detach().clone() for n, p in model.named_parameters()}
-    tasks = make_tasks(train, model.config, config.adapt)
     validation = make_tasks({d: drivers[d] for d in val_ids}, model.config, config.adapt)
     later = held_back_tasks(real, held, model.config, config.adapt)
+    common.update(pooled_idm=pooled_idm, info=info)
+    return _meta_train(kind, model, train, config, validation=validation, later=later, **common)
+
+
+def _pretrained_copy(run: TrainedNetwork) -> CarFollower:
+    """A copy of `run`'s network with the weights it had after pre-training."""
+    model = copy.deepcopy(run.model)
+    with torch.no_grad():
+        for name, param in model.named_parameters():
+            param.copy_(run.pretrained[name])
+    return model
+
+
+def _meta_train(
+    kind: ModelKind,
+    model: CarFollower,
+    train: dict[str, list[Event]],
+    config: TrainConfig,
+    *,
+    seed: int,
+    progress: bool,
+    share: TaskShare | None,
+    started: float,
+    pooled_idm: dict[str, float] | None,
+    info: dict[str, Any],
+    validation: Sequence[Task],
+    later: Sequence[Task],
+) -> TrainedNetwork:
+    """MAML from a pre-trained network, and the record of the whole run."""
+    pretrained = {n: p.detach().clone() for n, p in model.named_parameters()}
+    tasks = make_tasks(train, model.config, config.adapt)
     rates = InnerRates(model, config.adapt) if config.adapt.learned_lr else None
     if rates is not None and model.config.lag_index >= 0:
         with torch.no_grad():
@@ -997,16 +1042,20 @@ def _refit(
     """`refit`: a selecting run picks the outer step; a run on every driver stops there."""
     started = time.perf_counter()
     common: dict[str, Any] = dict(seed=seed, pooled_de=pooled_de, progress=progress, share=share)
-    probe = train_network(kind, drivers, replace(config, refit=False), **common)
+    single = replace(config, refit=False, refit_pretraining="all")
+    probe = train_network(kind, drivers, single, **common)
     step = probe.info["meta_best_iteration"]
     assert isinstance(step, int)  # one loop, no checkpoint mean: a single check was kept
-    on_all = replace(config, refit=False, meta_validation_share=0.0, meta_stop_at=step)
+    on_all = replace(single, meta_validation_share=0.0, meta_stop_at=step)
+    if config.refit_pretraining == "selecting":
+        common["pretrained_from"] = probe
     trained = train_network(kind, drivers, on_all, **common)  # its config: as that run trained
     info = trained.info
     info["refit"] = {
         "validation_drivers": probe.info["meta_validation_drivers"],
         "validation": probe.info["meta_validation"],
         "kept_step": step,
+        "pretraining": config.refit_pretraining,
         "probe_seconds": probe.info["seconds"],
     }
     info["meta_seconds"] += probe.info["meta_seconds"]
