@@ -99,3 +99,13 @@ def test_refit_can_keep_the_selecting_runs_pretraining(synthetic_events) -> None
     assert moved.info["meta_best_iteration"] == 2
     assert any(not torch.equal(p, moved.pretrained[n]) for n, p in moved.model.named_parameters())
     assert all(torch.equal(moved.pretrained[n], p) for n, p in selecting.pretrained.items())
+
+
+def test_the_report_says_what_the_refit_pretrained_on() -> None:
+    from trainer.report import _refit_lines
+
+    assert _refit_lines([{"refit": None}]) == []
+    plain = " ".join(_refit_lines([{"refit": {"kept_step": 50, "pretraining": "all"}}]))
+    kept = " ".join(_refit_lines([{"refit": {"kept_step": 50, "pretraining": "selecting"}}]))
+    assert "held-out ones included" in plain and "pre-trained network" not in plain
+    assert "selecting run's pre-trained network" in kept

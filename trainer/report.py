@@ -219,11 +219,19 @@ def _selecting_curve(job: dict[str, Any]) -> list[Any]:
 
 def _refit_lines(jobs: list[dict[str, Any]]) -> list[str]:
     """With `refit`: the curve above is the selecting runs'; the kept weights are not."""
-    if not any(j.get("refit") for j in jobs):
+    refits = [j["refit"] for j in jobs if j.get("refit")]
+    if not refits:
         return []
+    kept = any(r.get("pretraining") == "selecting" for r in refits)
+    pretraining = (
+        " It starts from the selecting run's pre-trained network (`refit_pretraining`): the "
+        "held-out drivers enter MAML only."
+        if kept
+        else ""
+    )
     return [
         "Refit (`refit`): the curve is that of each selecting run; a second run on every "
-        "meta-train driver, the held-out ones included, stopped at the step it kept.",
+        f"meta-train driver, the held-out ones included, stopped at the step it kept.{pretraining}",
         "",
     ]
 
