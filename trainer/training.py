@@ -91,7 +91,8 @@ class TrainConfig:
     # draws, but +8.2 % (human → ACC) and +5.8 % (≥ 8 → ≤ 6 m/s) on two shifts: off.
     refit: bool = False
     # what the refit's second run pre-trains on: "all" the drivers, or none, keeping the
-    # selecting run's pre-trained network ("selecting"; every driver then enters MAML only)
+    # selecting run's pre-trained network ("selecting"; every driver then enters MAML only).
+    # Round 36: −1.2 % and −0.4 % on the 5-fold's two draws, human → ACC +10.8 % and +2.0 %
     refit_pretraining: Literal["all", "selecting"] = "all"
     # stop the first-order outer loop after this many steps of its `meta_iters` schedule
     # (None: all of them); the refit's second run sets it
