@@ -243,23 +243,26 @@ def test_synthetic_accel_range_moves_only_their_a(synthetic_csv) -> None:
 def test_lag_option_reaches_the_served_network(tmp_path, synthetic_csv) -> None:
     out = tmp_path / "artifact"
     args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
-    assert main([*args, "--lag", "0.5"]) == 0
+    assert main([*args, "--lag", "0.5"]) == 0  # a fixed lag replaces the default learned one
     art = load_artifact(out)
     assert art.config.lag == 0.5 and art.model.compiled_net(art.model.state_dict()).net.lag == 0.5
+    assert "lag" not in art.config.bounds
 
 
-def test_learned_lag_option_gives_each_driver_a_lag_in_the_head(tmp_path, synthetic_csv) -> None:
+def test_each_driver_has_a_lag_in_the_head_by_default(tmp_path, synthetic_csv) -> None:
     from metafollower.model import LAG_BOUNDS, static_params
 
     out = tmp_path / "artifact"
     args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
-    assert main([*args, "--learned-lag"]) == 0
+    assert main(args) == 0
     art = load_artifact(out)
     assert art.config.lag == 0.0 and art.config.bounds["lag"] == LAG_BOUNDS
     assert art.model.compiled_net(art.model.state_dict()).net.lag_index == 6
     lag = static_params(art.model, dict(art.model.state_dict()))["lag"]
     assert LAG_BOUNDS[0] < lag < LAG_BOUNDS[1]
     assert main([*args, "--learned-lag", "--lag", "0.5"]) == 2  # one lag or the other
+    assert main([*args, "--no-learned-lag"]) == 0
+    assert "lag" not in load_artifact(out).config.bounds
 
 
 def test_a_learned_lags_inner_rate_can_start_larger(tmp_path, synthetic_csv) -> None:
@@ -269,7 +272,7 @@ def test_a_learned_lags_inner_rate_can_start_larger(tmp_path, synthetic_csv) -> 
     rates = load_artifact(out).manifest.training["inner_rates"]["b_head"]
     # two outer Adam steps (rate_lr 0.02) move each log rate by < 0.1: the 10× start shows
     assert 10 * math.exp(-0.2) < rates[6] / np.median(rates[:6]) < 10 * math.exp(0.2)
-    assert main([*args, "--lag-rate-scale", "10"]) == 2  # no learned lag to scale
+    assert main([*args, "--no-learned-lag", "--lag-rate-scale", "10"]) == 2  # no lag to scale
 
 
 def test_the_inner_loss_speed_weight_reaches_the_artifact(tmp_path, synthetic_csv) -> None:

@@ -143,7 +143,7 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--learned-lag",
         action=argparse.BooleanOptionalAction,
-        help="each driver's own acceleration lag, adapted with v0, T, s0 (off)",
+        help="each driver's own acceleration lag, adapted with v0, T, s0 (on; off with --lag)",
     )
     g.add_argument(
         "--lag-rate-scale",
@@ -221,7 +221,8 @@ def _train_config(args: argparse.Namespace, base):
         "synthetic_stratified": args.synthetic_stratified,
         "synthetic_accel_stratified": args.synthetic_accel_stratified,
         "lag": args.lag,
-        "learned_lag": args.learned_lag,
+        # a fixed lag replaces the driver's own unless both are asked for (then refused)
+        "learned_lag": False if args.lag and args.learned_lag is None else args.learned_lag,
         "lag_rate_scale": args.lag_rate_scale,
         # either flag decides; neither leaves it to the training data (`standstill_auto`)
         "standstill_auto": False if args.standstill_start is not None else None,

@@ -55,8 +55,9 @@ class TrainConfig:
     handover: float = 1.0
     lag: float = 0.0  # MetaFollower's acceleration lag (s, 0: off; see ModelConfig.lag)
     # each driver's own lag instead: a static head parameter (model.LEARNED_LAG, from
-    # model.LAG_START), pre-trained per driver and adapted by the inner loop with v0, T, s0
-    learned_lag: bool = False
+    # model.LAG_START), pre-trained per driver and adapted by the inner loop with v0, T, s0.
+    # On since round 37, beside the gate biases: 5-fold −5.1 % by mean, −4.3 % by driver median
+    learned_lag: bool = True
     # the learned lag's inner rate starts at this × adapt.lr (Meta-SGD then learns it): its
     # gradient is small beside v0's, T's and s0's, so at one common start the steps barely move it
     lag_rate_scale: float = 1.0
