@@ -87,7 +87,8 @@ def test_a_lag_rate_variant_without_a_learned_lag_is_refused_at_once(monkeypatch
 
     from bench.ablation import main
 
-    argv = ["ablation", "--events", "/nonexistent.csv", "--variant", "x:lag_rate=10"]
+    argv = ["ablation", "--events", "/nonexistent.csv", "--set", "learned_lag=false"]
+    argv += ["--variant", "x:lag_rate=10"]
     monkeypatch.setattr(sys, "argv", argv)
     with pytest.raises(SystemExit) as refused:
         main()  # before the events are read: the file does not exist

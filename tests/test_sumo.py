@@ -59,8 +59,22 @@ def _model_on_log(artifact, weights: Weights, g: pd.DataFrame) -> np.ndarray:
 
     s, v, vl = col("gap"), col("speed"), col("leader_speed")
     batch = Batch(s, v, vl, np.zeros_like(s), np.ones_like(s, dtype=bool), artifact.config.dt)
-    a = artifact.model.compiled_net(weights.arrays).observe(batch).accel
-    return np.asarray(a[0, L - 1 :], dtype=np.float64)
+    read = artifact.model.compiled_net(weights.arrays).observe(batch)
+    law = np.asarray(read.accel[0, L - 1 :], dtype=np.float64)
+    params = None if read.params is None else np.asarray(read.params[0, L - 1 :], np.float64)
+    return _through_lag(artifact, law, params)
+
+
+def _through_lag(artifact, law: np.ndarray, params: np.ndarray | None) -> np.ndarray:
+    """What a vehicle applies: with a lag (fixed, or the driver's own in the head) each step
+    closes the lag's share of the gap to the law's acceleration, the first step the law's."""
+    from metafollower.model import lag_gains
+
+    gains = lag_gains(artifact.config, params, len(law), artifact.config.dt)
+    applied = law.copy()
+    for t in range(1, len(law)):
+        applied[t] = applied[t - 1] + gains[t] * (law[t] - applied[t - 1])
+    return applied
 
 
 def test_bridge_applies_the_models_accelerations_and_no_collision(tmp_path, bundled) -> None:
