@@ -103,7 +103,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def train_config(sets: list[str]) -> TrainConfig:
     """The default TrainConfig with `--set field=JSON` overrides."""
-    return replace(TrainConfig(), **{k: json.loads(v) for k, v in (a.split("=", 1) for a in sets)})
+    over = {k: json.loads(v) for k, v in (a.split("=", 1) for a in sets)}
+    if over.get("lag") and "learned_lag" not in over:
+        over["learned_lag"] = False  # as the trainer's CLI: a fixed lag asked alone replaces it
+    return replace(TrainConfig(), **over)
 
 
 def main() -> None:

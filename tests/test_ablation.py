@@ -218,6 +218,18 @@ def test_train_config_reads_each_set_as_json() -> None:
     assert train_config([]) == TrainConfig()
 
 
+def test_train_config_fixed_lag_alone_turns_the_learned_lag_off() -> None:
+    import pytest
+
+    from bench.ablation import train_config
+
+    fixed = train_config(["lag=0.5"])
+    assert fixed.lag == 0.5 and fixed.learned_lag is False
+    assert train_config([]).learned_lag is True
+    with pytest.raises(ValueError, match="one or the other"):
+        train_config(["lag=0.5", "learned_lag=true"])
+
+
 def test_standstill_start_sets_s0_to_the_standing_gap_and_keeps_the_moving_gap() -> None:
     import numpy as np
 
