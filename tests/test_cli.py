@@ -265,14 +265,35 @@ def test_each_driver_has_a_lag_in_the_head_by_default(tmp_path, synthetic_csv) -
     assert "lag" not in load_artifact(out).config.bounds
 
 
-def test_a_learned_lags_inner_rate_can_start_larger(tmp_path, synthetic_csv) -> None:
+def test_a_learned_lags_inner_rate_starts_larger(tmp_path, synthetic_csv) -> None:
     out = tmp_path / "artifact"
     args = ["train", "--events", str(synthetic_csv), "--out", str(out), "--quick", *TINY]
-    assert main([*args, "--learned-lag", "--lag-rate-scale", "10"]) == 0
-    rates = load_artifact(out).manifest.training["inner_rates"]["b_head"]
-    # two outer Adam steps (rate_lr 0.02) move each log rate by < 0.1: the 10× start shows
-    assert 10 * math.exp(-0.2) < rates[6] / np.median(rates[:6]) < 10 * math.exp(0.2)
+    for flags, scale in (([], 10.0), (["--lag-rate-scale", "1"], 1.0)):  # the default: 10×
+        assert main([*args, *flags]) == 0
+        manifest = load_artifact(out).manifest
+        rates = manifest.training["inner_rates"]["b_head"]
+        # two outer Adam steps (rate_lr 0.02) move each log rate by < 0.1: the start shows
+        assert scale * math.exp(-0.2) < rates[6] / np.median(rates[:6]) < scale * math.exp(0.2)
+        assert manifest.training["config"]["lag_rate_scale"] == scale
     assert main([*args, "--no-learned-lag", "--lag-rate-scale", "10"]) == 2  # no lag to scale
+
+
+def test_the_learned_lags_inner_rate_starts_at_ten_times_by_default() -> None:
+    import pytest
+
+    from metafollower.adapt import AdaptConfig
+    from trainer.training import LAG_RATE_SCALE, TrainConfig
+
+    assert LAG_RATE_SCALE == 10.0 and TrainConfig().lag_rate_start == LAG_RATE_SCALE
+    assert TrainConfig().to_dict()["lag_rate_scale"] == LAG_RATE_SCALE  # the manifest's record
+    # no learned lag, or no learned rates: nothing to scale, and no refusal for the default
+    assert TrainConfig(learned_lag=False).lag_rate_start == 1.0
+    assert TrainConfig(adapt=AdaptConfig(learned_lr=False)).lag_rate_start == 1.0
+    assert TrainConfig(lag_rate_scale=3.0).lag_rate_start == 3.0
+    with pytest.raises(ValueError, match="scales a learned lag"):
+        TrainConfig(learned_lag=False, lag_rate_scale=10.0)
+    with pytest.raises(ValueError, match="positive"):
+        TrainConfig(lag_rate_scale=float("nan"))
 
 
 def test_the_inner_loss_speed_weight_reaches_the_artifact(tmp_path, synthetic_csv) -> None:

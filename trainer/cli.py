@@ -148,7 +148,7 @@ def _add_train_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--lag-rate-scale",
         type=float,
-        help="with --learned-lag: the lag's inner rate starts at this × the others' (1)",
+        help="with --learned-lag: the lag's inner rate starts at this × the others' (10)",
     )
     g.add_argument(
         "--synthetic-drivers",

@@ -41,6 +41,10 @@ from metafollower.personalize import Adapter, adaptation_batch, start_of
 from metafollower.simulate import Batch, spacing_mse
 from trainer.distributed import RowLayout, TaskShare
 
+# the learned lag's inner rate starts at this × the others' by default (round 38: the 5-fold
+# level, the human drivers back half of what the lag at 1× cost them)
+LAG_RATE_SCALE = 10.0
+
 
 @dataclass(frozen=True)
 class TrainConfig:
@@ -59,8 +63,9 @@ class TrainConfig:
     # On since round 37, beside the gate biases: 5-fold −5.1 % by mean, −4.3 % by driver median
     learned_lag: bool = True
     # the learned lag's inner rate starts at this × adapt.lr (Meta-SGD then learns it): its
-    # gradient is small beside v0's, T's and s0's, so at one common start the steps barely move it
-    lag_rate_scale: float = 1.0
+    # gradient is small beside v0's, T's and s0's, so at one common start the steps barely move it.
+    # None: LAG_RATE_SCALE with a learned lag and learned rates (round 38), else 1 (none to scale)
+    lag_rate_scale: float | None = None
     # IDM's acceleration exponent δ in MetaFollower's head (4: Treiber's); a smaller δ weakens
     # the free-road pull below v0, the pull that closes in on a far leader
     idm_delta: float = 4.0
@@ -187,7 +192,7 @@ class TrainConfig:
         a_lo, a_hi = self.synthetic_accel
         if not 0 < a_lo <= a_hi:
             raise ValueError("synthetic_accel is a range (low, high) of accelerations > 0 m/s²")
-        if self.lag_rate_scale <= 0:
+        if self.lag_rate_scale is not None and not self.lag_rate_scale > 0:  # NaN too
             raise ValueError("lag_rate_scale must be positive")
         if not 0 <= self.start_margin < 1:
             raise ValueError("start_margin is a share in [0, 1)")
@@ -216,11 +221,19 @@ class TrainConfig:
             raise ValueError("validation_events_share is a share in [0, 0.5)")
         if not 0 <= self.validation_events_weight <= 1:
             raise ValueError("validation_events_weight is a weight in [0, 1]")
-        if self.lag_rate_scale != 1.0 and not (self.learned_lag and self.adapt.learned_lr):
+        scalable = self.learned_lag and self.adapt.learned_lr
+        if self.lag_rate_scale not in (None, 1.0) and not scalable:
             raise ValueError("lag_rate_scale scales a learned lag's learned inner rate")
 
+    @property
+    def lag_rate_start(self) -> float:
+        """The factor the learned lag's inner rate starts at (1 where there is none to scale)."""
+        if self.lag_rate_scale is not None:
+            return self.lag_rate_scale
+        return LAG_RATE_SCALE if self.learned_lag and self.adapt.learned_lr else 1.0
+
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        return {**asdict(self), "lag_rate_scale": self.lag_rate_start}  # what was trained
 
 
 @dataclass
@@ -1008,7 +1021,7 @@ def _meta_train(
     rates = InnerRates(model, config.adapt) if config.adapt.learned_lr else None
     if rates is not None and model.config.lag_index >= 0:
         with torch.no_grad():
-            rates.log_rates["b_head"][model.config.lag_index] += math.log(config.lag_rate_scale)
+            rates.log_rates["b_head"][model.config.lag_index] += math.log(config.lag_rate_start)
     t0 = time.perf_counter()
     run = partial(_outer_loop, kind, model, tasks, config, rates=rates, progress=progress)
     run = partial(run, validation=validation, later=later, share=share)
